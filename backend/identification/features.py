@@ -1,0 +1,201 @@
+"""Object features: raw features from an image and masks, and the contextual feature maps phi_s(o; E).
+
+Raw features (paper section IV-A) are computed per object from the RGB image and its binary mask
+by :func:`raw_features_2d`; see :data:`backend.identification.environment.RAW_2D_FEATURES`.
+
+The model never sees raw features directly. Each lexicon symbol s is grounded in one *feature
+group* g(s), and phi_s(o; E) = group_g(o; E) is that group's feature vector for object o in
+environment E. The groups, exactly (z_E(v) is v standardised within the environment:
+(v - mean_E v) / max(std_E v, floor), 0 for a one-object environment):
+
+====================  ============================================================================
+group                 phi(o; E)
+====================  ============================================================================
+horizontal            [z_E(x), x - 1/2]                          (floor 0.02)
+vertical              [z_E(y), y - 1/2]                          (floor 0.02)
+shape                 [z_E(width), z_E(height), log(width / height)]   (floor 0.005)
+size                  [z_E(log area)]                            (floor 0.05)
+hue                   [s cos h, s sin h, s cos 2h, s sin 2h], s = hue_strength, h = hue
+lightness             [lightness, z_E(lightness)]                (floor 0.02)
+height_3d             [z_E(height_3d)]                           (floor 0.005 m)   optional, 3D
+footprint_3d          [z_E(extent_long), z_E(extent_short)]      (floor 0.005 m)   optional, 3D
+volume_3d             [z_E(log volume)]                          (floor 0.05)      optional, 3D
+====================  ============================================================================
+
+Why: contextual z-scores make ``left`` mean "the leftmost here" whatever the spread of the
+scene, and the absolute offsets keep a weak prior where a scene is symmetric. Hue enters as
+saturation-weighted first and second circular harmonics, so a symbol's score
+beta1 s cos h + beta2 s sin h + ... can peak anywhere on the hue circle (``green`` in the middle)
+and grey or white objects (s ~ 0) get no colour evidence. A constant feature would cancel in the
+softmax over objects, so no group has one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from backend.identification.environment import RAW_2D_FEATURES, Environment
+
+
+def _zscore(values: np.ndarray, floor: float) -> np.ndarray:
+    if values.shape[0] < 2:
+        return np.zeros_like(values)
+    return (values - values.mean()) / max(float(values.std()), floor)
+
+
+def _horizontal(env: Environment) -> np.ndarray:
+    x = env.column("x")
+    return np.column_stack([_zscore(x, 0.02), x - 0.5])
+
+
+def _vertical(env: Environment) -> np.ndarray:
+    y = env.column("y")
+    return np.column_stack([_zscore(y, 0.02), y - 0.5])
+
+
+def _shape(env: Environment) -> np.ndarray:
+    w, h = env.column("width"), env.column("height")
+    aspect = np.log(np.maximum(w, 1e-6) / np.maximum(h, 1e-6))
+    return np.column_stack([_zscore(w, 0.005), _zscore(h, 0.005), aspect])
+
+
+def _size(env: Environment) -> np.ndarray:
+    return _zscore(np.log(np.maximum(env.column("area"), 1e-9)), 0.05)[:, None]
+
+
+def _hue(env: Environment) -> np.ndarray:
+    h, s = env.column("hue"), env.column("hue_strength")
+    return np.column_stack([s * np.cos(h), s * np.sin(h), s * np.cos(2 * h), s * np.sin(2 * h)])
+
+
+def _lightness(env: Environment) -> np.ndarray:
+    light = env.column("lightness")
+    return np.column_stack([light, _zscore(light, 0.02)])
+
+
+def _height_3d(env: Environment) -> np.ndarray:
+    return _zscore(env.column("height_3d"), 0.005)[:, None]
+
+
+def _footprint_3d(env: Environment) -> np.ndarray:
+    return np.column_stack(
+        [_zscore(env.column("extent_long"), 0.005), _zscore(env.column("extent_short"), 0.005)]
+    )
+
+
+def _volume_3d(env: Environment) -> np.ndarray:
+    return _zscore(np.log(np.maximum(env.column("volume"), 1e-12)), 0.05)[:, None]
+
+
+@dataclass(frozen=True)
+class FeatureGroup:
+    """A named feature map: raw columns it needs, its output names, and the function."""
+
+    name: str
+    requires: tuple[str, ...]
+    outputs: tuple[str, ...]
+    compute: Callable[[Environment], np.ndarray]
+
+    @property
+    def size(self) -> int:
+        """Number of features the group produces."""
+        return len(self.outputs)
+
+
+FEATURE_GROUPS: dict[str, FeatureGroup] = {
+    g.name: g
+    for g in (
+        FeatureGroup("horizontal", ("x",), ("z_x", "x_centred"), _horizontal),
+        FeatureGroup("vertical", ("y",), ("z_y", "y_centred"), _vertical),
+        FeatureGroup(
+            "shape", ("width", "height"), ("z_width", "z_height", "log_aspect"), _shape
+        ),
+        FeatureGroup("size", ("area",), ("z_log_area",), _size),
+        FeatureGroup(
+            "hue", ("hue", "hue_strength"), ("s_cos_h", "s_sin_h", "s_cos_2h", "s_sin_2h"), _hue
+        ),
+        FeatureGroup("lightness", ("lightness",), ("lightness", "z_lightness"), _lightness),
+        FeatureGroup("height_3d", ("height_3d",), ("z_height_3d",), _height_3d),
+        FeatureGroup(
+            "footprint_3d",
+            ("extent_long", "extent_short"),
+            ("z_extent_long", "z_extent_short"),
+            _footprint_3d,
+        ),
+        FeatureGroup("volume_3d", ("volume",), ("z_log_volume",), _volume_3d),
+    )
+}
+
+
+def group_features(env: Environment, groups: Sequence[str]) -> np.ndarray:
+    """Concatenated features of ``groups`` for every object, shape (n_objects, sum of sizes)."""
+    return np.column_stack([FEATURE_GROUPS[g].compute(env) for g in groups])
+
+
+# ----------------------------------------------------------------------------- raw features
+
+
+class MaskError(ValueError):
+    """An image or mask given to feature extraction is malformed."""
+
+
+def raw_features_2d(image_rgb: np.ndarray, masks: Sequence[np.ndarray]) -> np.ndarray:
+    """Raw 2D features of each masked object.
+
+    Parameters
+    ----------
+    image_rgb : ndarray of shape (H, W, 3), uint8
+        The camera image, RGB order.
+    masks : sequence of n_objects ndarrays of shape (H, W), bool or uint8
+        One binary mask per object; each must contain at least one pixel.
+
+    Returns
+    -------
+    features : ndarray of shape (n_objects, len(RAW_2D_FEATURES))
+        Columns in the order of :data:`RAW_2D_FEATURES`.
+    """
+    image = np.asarray(image_rgb)
+    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+        raise MaskError(f"image must be an (H, W, 3) uint8 RGB array, got {image.shape} {image.dtype}")
+    height, width = image.shape[:2]
+    hls = cv2.cvtColor(image, cv2.COLOR_RGB2HLS)
+    rows = []
+    for index, mask in enumerate(masks):
+        mask = np.asarray(mask).astype(bool, copy=False)
+        if mask.shape != (height, width):
+            raise MaskError(f"mask {index} has shape {mask.shape}, image is {(height, width)}")
+        ys, xs = np.nonzero(mask)
+        if xs.size == 0:
+            raise MaskError(f"mask {index} is empty")
+        rows.append(_object_row(hls[ys, xs], xs, ys, width, height))
+    if not rows:
+        return np.zeros((0, len(RAW_2D_FEATURES)))
+    return np.asarray(rows, dtype=np.float64)
+
+
+def _object_row(
+    hls_pixels: np.ndarray, xs: np.ndarray, ys: np.ndarray, width: int, height: int
+) -> list[float]:
+    # OpenCV's 8-bit HLS: H in [0, 180) (degrees / 2), L and S in [0, 255].
+    hue = hls_pixels[:, 0].astype(np.float64) * (np.pi / 90.0)
+    light = hls_pixels[:, 1]
+    saturation = hls_pixels[:, 2].astype(np.float64) / 255.0
+    c = float(np.mean(saturation * np.cos(hue)))
+    s = float(np.mean(saturation * np.sin(hue)))
+    mean_hue = float(np.arctan2(s, c) % (2 * np.pi))
+    strength = float(np.hypot(c, s))
+    light_mode = float(np.argmax(np.bincount(light, minlength=256)) / 255.0)
+    return [
+        float(xs.mean() + 0.5) / width,
+        float(ys.mean() + 0.5) / height,
+        float(xs.max() - xs.min() + 1) / width,
+        float(ys.max() - ys.min() + 1) / height,
+        float(xs.size) / (width * height),
+        mean_hue,
+        strength,
+        light_mode,
+    ]

@@ -1,0 +1,17 @@
+"""Shared test configuration: test output (screenshots, images) goes to ./test-output."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="session")
+def test_output_dir() -> Path:
+    """Folder for artefacts a person may want to look at after a run."""
+    path = ROOT / "test-output"
+    path.mkdir(exist_ok=True)
+    return path
