@@ -1,0 +1,447 @@
+// The annotation game: one task at a time, click every object that could be meant.
+import { ApiError, requestWithRetry } from "./api.js";
+import { setText, showOnly } from "./dom.js";
+import { clientToImage, hitTest } from "./geometry.js";
+import { drawOutlines, fitCanvas } from "./outlines.js";
+import { uuid4 } from "./uuid.js";
+
+const SECTIONS = ["start", "play-area", "done"];
+const PLAYER_KEY = "deixis.player";
+const TAP_SLOP_PX = 10; // a pointer that moved further than this was a drag or scroll, not a click
+const TOLERANCE_PX = { touch: 14, pen: 8, mouse: 3 }; // how near an outline a click may land
+const FEEDBACK_WIDTH_PX = 260;
+
+const $ = (id) => document.getElementById(id);
+
+const state = {
+  player: null,
+  task: null,
+  selected: [], // object ids in the order they were selected
+  history: [], // object ids toggled, one per click, for undo
+  hover: null,
+  busy: false,
+  imageReady: false,
+  pointer: null, // the pointerdown that may become a click
+  pending: null, // {key, clientId} of a submit whose answer never arrived
+};
+
+// ---- player identity (token kept in localStorage) -------------------------
+
+/** The stored player, or null when there is none or it is unreadable. */
+function loadPlayer() {
+  try {
+    const player = JSON.parse(localStorage.getItem(PLAYER_KEY));
+    return player && typeof player.token === "string" ? player : null;
+  } catch {
+    return null;
+  }
+}
+
+/** Keep the player (and its token) for the next visit. */
+function savePlayer(player) {
+  try {
+    localStorage.setItem(PLAYER_KEY, JSON.stringify(player));
+  } catch {
+    // storage disabled: the game still works for this visit
+  }
+}
+
+/** Forget the stored player. */
+function forgetPlayer() {
+  try {
+    localStorage.removeItem(PLAYER_KEY);
+  } catch {
+    // nothing stored
+  }
+  state.player = null;
+}
+
+/** The header that authenticates the player's calls. */
+function playerHeaders() {
+  return { "X-Player-Token": state.player.token };
+}
+
+// ---- banners ---------------------------------------------------------------
+
+/** Show an error a person can act on (as text). */
+function showError(message) {
+  setText("error", message).hidden = false;
+}
+
+/** Hide the error banner. */
+function clearError() {
+  $("error").hidden = true;
+}
+
+/** Show a passing notice (as text); it hides itself after ms unless ms is 0. */
+function showNotice(message, ms = 0) {
+  const notice = setText("notice", message);
+  notice.hidden = false;
+  clearTimeout(showNotice.timer);
+  if (ms) showNotice.timer = setTimeout(() => (notice.hidden = true), ms);
+}
+
+/** Hide the notice banner. */
+function clearNotice() {
+  $("notice").hidden = true;
+}
+
+/** Whether an error means the player token is no longer valid. */
+function isAuthError(error) {
+  return error instanceof ApiError && (error.status === 401 || error.status === 403);
+}
+
+// ---- start screen ----------------------------------------------------------
+
+/** Show the start screen (with the returning player's name if one is stored). */
+function showStart() {
+  state.player = loadPlayer();
+  $("returning").hidden = !state.player;
+  $("join").hidden = Boolean(state.player);
+  if (state.player) setText("returning-name", state.player.display_name || "anonymous player");
+  showOnly(SECTIONS, "start");
+  if (!state.player) $("display-name").focus();
+}
+
+/** Create a player (display name or null for anonymous) and start playing. */
+async function join(displayName) {
+  clearError();
+  setStartEnabled(false);
+  try {
+    const { body } = await requestWithRetry("/api/players", { method: "POST", json: { display_name: displayName } });
+    state.player = { player_id: body.player_id, token: body.token, display_name: body.display_name };
+    savePlayer(state.player);
+    await loadNextTask();
+  } catch (error) {
+    showError(`Could not start the game: ${error.message}`);
+  } finally {
+    setStartEnabled(true);
+  }
+}
+
+/** Enable or disable the start screen's buttons. */
+function setStartEnabled(enabled) {
+  for (const id of ["play", "play-anonymous", "continue", "forget"]) $(id).disabled = !enabled;
+}
+
+/** The player's token stopped working: start over with a message. */
+function restartAfterAuthError() {
+  forgetPlayer();
+  showStart();
+  showError("Your player session is no longer valid. Please start again (your earlier answers are kept).");
+}
+
+// ---- tasks -----------------------------------------------------------------
+
+/** Fetch the next task and show it, or the end screen when there are none left. */
+async function loadNextTask() {
+  setBusy(true);
+  try {
+    const { body } = await requestWithRetry("/api/tasks/next", { headers: playerHeaders() }, {
+      onRetry: (attempt) => showNotice(`Connection problem, retrying (attempt ${attempt + 1})…`),
+    });
+    clearNotice();
+    showTask(body);
+  } catch (error) {
+    if (isAuthError(error)) restartAfterAuthError();
+    else if (error instanceof ApiError && error.status === 404) showDone(error.detail);
+    else showError(`Could not load the next task: ${error.message} Reload the page to try again.`);
+  } finally {
+    setBusy(false);
+  }
+}
+
+/** Show a task: its description, image and outlines; selection starts empty. */
+function showTask(task) {
+  state.task = task;
+  state.selected = [];
+  state.history = [];
+  state.hover = null;
+  state.pending = null;
+  state.imageReady = false;
+  setText("description", task.description);
+  if (task.progress) showProgress(task.progress);
+  const stage = $("stage");
+  stage.dataset.taskId = String(task.task_id);
+  stage.style.setProperty("--aspect", String(task.image_width / task.image_height));
+  const image = $("scene-image");
+  image.alt = `A table with ${task.objects.length} objects`;
+  image.onload = () => {
+    state.imageReady = true;
+    layoutOverlay();
+    stage.dataset.ready = "true";
+  };
+  image.onerror = () => showError("The environment image did not load. Reload the page to try again.");
+  stage.dataset.ready = "false";
+  image.src = task.image_url;
+  updateSelectionStatus();
+  showOnly(SECTIONS, "play-area");
+}
+
+/** Show the end screen. */
+function showDone(detail) {
+  state.task = null;
+  if (detail) setText("done-text", detail);
+  showOnly(SECTIONS, "done");
+}
+
+/** Update the progress bar ("12 of 30"). */
+function showProgress({ done, goal }) {
+  const fraction = goal > 0 ? Math.min(1, done / goal) : 0;
+  $("progress-bar").style.width = `${(fraction * 100).toFixed(1)}%`;
+  const progress = $("progress");
+  progress.setAttribute("aria-valuenow", String(done));
+  progress.setAttribute("aria-valuemax", String(goal));
+  const text = done >= goal && goal > 0 ? `${done} of ${goal}: goal reached, thank you! Keep going if you like.` : `${done} of ${goal}`;
+  setText("progress-text", text);
+}
+
+/** Enable or disable every game control while a request is on its way. */
+function setBusy(busy) {
+  state.busy = busy;
+  for (const id of ["submit", "undo", "none", "skip"]) $(id).disabled = busy;
+  $("stage").classList.toggle("busy", busy);
+}
+
+// ---- selecting objects -----------------------------------------------------
+
+/** Size the overlay canvas to the displayed image and redraw it. */
+function layoutOverlay() {
+  if (!state.task || !state.imageReady) return;
+  const rect = $("scene-image").getBoundingClientRect();
+  fitCanvas($("overlay"), rect.width, rect.height);
+  redraw();
+}
+
+/** Redraw the outlines: selected, hovered, the rest faint. */
+function redraw() {
+  const { task } = state;
+  if (!task || !state.imageReady) return;
+  drawOutlines($("overlay"), task.objects, task.image_width, task.image_height, (id) => {
+    if (state.selected.includes(id)) return "selected";
+    return id === state.hover ? "hover" : "idle";
+  });
+}
+
+/** The object under a pointer event, or null. */
+function objectAt(event) {
+  const { task } = state;
+  const rect = $("overlay").getBoundingClientRect();
+  if (!rect.width || !rect.height) return null;
+  const [x, y] = clientToImage(event.clientX, event.clientY, rect, task.image_width, task.image_height);
+  const tolerance = ((TOLERANCE_PX[event.pointerType] ?? 3) * task.image_width) / rect.width;
+  return hitTest(task.objects, x, y, tolerance);
+}
+
+/** Select an object, or deselect it if it is selected. */
+function toggle(id) {
+  const index = state.selected.indexOf(id);
+  if (index >= 0) state.selected.splice(index, 1);
+  else state.selected.push(id);
+  updateSelectionStatus();
+  redraw();
+}
+
+/** A click on an object: toggle it and remember the click for undo. */
+function clickObject(id) {
+  clearError();
+  toggle(id);
+  state.history.push(id);
+}
+
+/** Undo the last click (select or deselect). */
+function undo() {
+  if (state.busy || !state.task) return;
+  const id = state.history.pop();
+  if (id === undefined) {
+    showNotice("Nothing to undo.", 1500);
+    return;
+  }
+  toggle(id);
+}
+
+/** Say how many objects are selected. */
+function updateSelectionStatus() {
+  const n = state.selected.length;
+  setText("selection-status", n === 0 ? "Nothing selected yet." : `${n} object${n === 1 ? "" : "s"} selected.`);
+  $("stage").dataset.selected = state.selected.join(",");
+}
+
+/** pointerdown: remember where it started (only the primary button or touch). */
+function onPointerDown(event) {
+  if (!event.isPrimary || event.button !== 0) return;
+  state.pointer = { id: event.pointerId, x: event.clientX, y: event.clientY };
+}
+
+/** pointerup: a click if the pointer barely moved. */
+function onPointerUp(event) {
+  const start = state.pointer;
+  state.pointer = null;
+  if (!start || start.id !== event.pointerId || state.busy || !state.task || !state.imageReady) return;
+  if (Math.hypot(event.clientX - start.x, event.clientY - start.y) > TAP_SLOP_PX) return;
+  const id = objectAt(event);
+  if (id !== null) clickObject(id);
+}
+
+/** pointermove (mouse, pen): highlight the object under the pointer. */
+function onPointerMove(event) {
+  if (!state.task || !state.imageReady || event.pointerType === "touch") return;
+  const id = objectAt(event);
+  $("overlay").style.cursor = id === null ? "default" : "pointer";
+  if (id !== state.hover) {
+    state.hover = id;
+    redraw();
+  }
+}
+
+/** The pointer left the image: no hover highlight. */
+function onPointerLeave() {
+  state.pointer = null;
+  if (state.hover !== null) {
+    state.hover = null;
+    redraw();
+  }
+}
+
+// ---- submitting --------------------------------------------------------------
+
+/**
+ * The client id for this answer: a fresh one per submit, but the same one again
+ * when the very same answer is re-sent after its response was lost, so the
+ * server can recognise the repeat.
+ */
+function clientIdFor(payloadKey) {
+  if (!state.pending || state.pending.key !== payloadKey) state.pending = { key: payloadKey, clientId: uuid4() };
+  return state.pending.clientId;
+}
+
+/** Send the answer ("selected", "none" or "skip"), show feedback, load the next task. */
+async function submit(outcome) {
+  const { task } = state;
+  if (state.busy || !task || !state.imageReady) return;
+  if (outcome === "selected" && state.selected.length === 0) {
+    showNotice("Click at least one object, or press N if no object fits.", 3000);
+    return;
+  }
+  const selected = outcome === "selected" ? [...state.selected] : [];
+  const key = JSON.stringify([task.task_id, outcome, [...selected].sort()]);
+  const payload = { task_id: task.task_id, outcome, selected, client_id: clientIdFor(key) };
+  clearError();
+  setBusy(true);
+  let body;
+  try {
+    ({ body } = await requestWithRetry("/api/selections", { method: "POST", json: payload, headers: playerHeaders() }, {
+      onRetry: (attempt) => showNotice(`Connection problem, sending your answer again (attempt ${attempt + 1})…`),
+    }));
+  } catch (error) {
+    setBusy(false);
+    handleSubmitError(error);
+    return;
+  }
+  clearNotice();
+  state.pending = null;
+  showFeedback(task, outcome, selected, body.model_guess);
+  if (body.progress) showProgress(body.progress);
+  await loadNextTask();
+}
+
+/** A submit failed for good: explain, and keep the selection so the player can retry. */
+function handleSubmitError(error) {
+  clearNotice();
+  if (isAuthError(error)) restartAfterAuthError();
+  else if (error instanceof ApiError && (error.status === 404 || error.status === 409)) {
+    showNotice(`${error.detail} Moving on to the next task.`, 4000);
+    loadNextTask();
+  } else showError(`Your answer was not saved: ${error.message} Press Submit to try again.`);
+}
+
+// ---- feedback (after a submit only) ------------------------------------------
+
+/** Show the player's choice beside the model's guess for the task just answered. */
+function showFeedback(task, outcome, selected, guess) {
+  const guessId = guess && guess.object_id;
+  const canvas = $("feedback-canvas");
+  const height = (FEEDBACK_WIDTH_PX * task.image_height) / task.image_width;
+  fitCanvas(canvas, FEEDBACK_WIDTH_PX, height);
+  const styleOf = (id) => [selected.includes(id) ? "selected" : "idle", id === guessId ? "guess" : null];
+  drawOutlines(canvas, task.objects, task.image_width, task.image_height, styleOf, $("scene-image"));
+  setText("feedback-description", task.description);
+  const you = { selected: `You chose ${selected.length} object${selected.length === 1 ? "" : "s"} (blue)`, none: "You said no object fits", skip: "You skipped this one" };
+  setText("feedback-you", you[outcome]);
+  const probability = guess && guess.probabilities ? guess.probabilities[guessId] : undefined;
+  const percent = typeof probability === "number" ? ` (${Math.round(probability * 100)} %)` : "";
+  setText("feedback-model", guessId ? `The model's guess (orange)${percent}` : "The model made no guess");
+  setText("feedback-verdict", verdict(outcome, selected, guessId));
+  $("feedback").hidden = false;
+}
+
+/** One sentence comparing the player's answer with the model's guess. */
+function verdict(outcome, selected, guessId) {
+  if (!guessId || outcome === "skip") return "";
+  if (outcome === "none") return "The model always picks something; your answer tells it when nothing fits.";
+  if (selected.includes(guessId)) return "The model agrees with you.";
+  return "The model guessed differently; answers like yours teach it.";
+}
+
+// ---- keys and wiring ---------------------------------------------------------
+
+const KEY_ACTIONS = {
+  Enter: () => submit("selected"),
+  " ": () => submit("selected"),
+  Backspace: undo,
+  z: undo,
+  n: () => submit("none"),
+  s: () => submit("skip"),
+};
+
+/** Keyboard shortcuts while playing (not while typing in a field). */
+function onKeyDown(event) {
+  if ($("play-area").hidden || event.ctrlKey || event.metaKey || event.altKey) return;
+  if (event.target.closest && event.target.closest("input, textarea, select")) return;
+  const key = event.key.length === 1 ? event.key.toLowerCase() : event.key;
+  const action = KEY_ACTIONS[key];
+  if (!action) return;
+  event.preventDefault();
+  if (!event.repeat) action();
+}
+
+/** After a mouse or touch click on a button, drop its focus so Enter/Space mean "submit" again. */
+function blurAfterPointerClick(event) {
+  if (event.detail > 0) event.currentTarget.blur();
+}
+
+/** Wire up every control. */
+function init() {
+  $("join").addEventListener("submit", (event) => {
+    event.preventDefault();
+    const name = $("display-name").value.trim();
+    join(name || null);
+  });
+  $("play-anonymous").addEventListener("click", () => join(null));
+  $("continue").addEventListener("click", () => {
+    clearError();
+    loadNextTask();
+  });
+  $("forget").addEventListener("click", () => {
+    forgetPlayer();
+    showStart();
+  });
+  const actions = { submit: () => submit("selected"), undo, none: () => submit("none"), skip: () => submit("skip") };
+  for (const [id, action] of Object.entries(actions)) {
+    $(id).addEventListener("click", (event) => {
+      blurAfterPointerClick(event);
+      action();
+    });
+  }
+  const overlay = $("overlay");
+  overlay.addEventListener("pointerdown", onPointerDown);
+  overlay.addEventListener("pointerup", onPointerUp);
+  overlay.addEventListener("pointercancel", () => (state.pointer = null));
+  overlay.addEventListener("pointermove", onPointerMove);
+  overlay.addEventListener("pointerleave", onPointerLeave);
+  document.addEventListener("keydown", onKeyDown);
+  new ResizeObserver(layoutOverlay).observe($("scene-image"));
+  showStart();
+}
+
+init();

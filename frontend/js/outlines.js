@@ -1,0 +1,66 @@
+// Drawing object outlines on a canvas laid over the environment image.
+
+export const STYLES = {
+  idle: { stroke: "rgba(255, 255, 255, 0.9)", shadow: "rgba(0, 0, 0, 0.7)", width: 1.5, fill: null, dash: [6, 4] },
+  hover: { stroke: "#facc15", shadow: "rgba(0, 0, 0, 0.7)", width: 3, fill: "rgba(250, 204, 21, 0.15)", dash: [] },
+  selected: { stroke: "#2563eb", shadow: "rgba(255, 255, 255, 0.9)", width: 4, fill: "rgba(37, 99, 235, 0.30)", dash: [] },
+  guess: { stroke: "#ea580c", shadow: "rgba(0, 0, 0, 0.7)", width: 3, fill: null, dash: [5, 3] },
+};
+
+/** Size the canvas backing store to its displayed size times the device pixel ratio; returns the CSS size. */
+export function fitCanvas(canvas, cssWidth, cssHeight) {
+  const ratio = window.devicePixelRatio || 1;
+  canvas.style.width = `${cssWidth}px`;
+  canvas.style.height = `${cssHeight}px`;
+  canvas.width = Math.max(1, Math.round(cssWidth * ratio));
+  canvas.height = Math.max(1, Math.round(cssHeight * ratio));
+  return { ratio, cssWidth, cssHeight };
+}
+
+/** Trace one polygon (image pixels) as a closed path. */
+function tracePolygon(context, polygon) {
+  context.beginPath();
+  polygon.forEach(([x, y], index) => (index ? context.lineTo(x, y) : context.moveTo(x, y)));
+  context.closePath();
+}
+
+/** Draw one outline in the given style; widths are in CSS pixels whatever the image scale. */
+function drawOutline(context, polygon, style, pixelsPerImagePixel) {
+  if (polygon.length < 2) return;
+  tracePolygon(context, polygon);
+  if (style.fill) {
+    context.fillStyle = style.fill;
+    context.fill();
+  }
+  context.setLineDash(style.dash.map((d) => d / pixelsPerImagePixel));
+  context.lineJoin = "round";
+  context.strokeStyle = style.shadow;
+  context.lineWidth = (style.width + 2) / pixelsPerImagePixel;
+  context.stroke();
+  context.strokeStyle = style.stroke;
+  context.lineWidth = style.width / pixelsPerImagePixel;
+  context.stroke();
+}
+
+/**
+ * Redraw every outline: styleOf(objectId) names a key of STYLES, a list of keys, or null to skip.
+ * imageWidth/imageHeight are the image's pixel size; the canvas must already be fitted.
+ * A background image, if given, is drawn first (the feedback thumbnail).
+ */
+export function drawOutlines(canvas, objects, imageWidth, imageHeight, styleOf, background = null) {
+  const context = canvas.getContext("2d");
+  context.setTransform(1, 0, 0, 1, 0, 0);
+  context.clearRect(0, 0, canvas.width, canvas.height);
+  const scaleX = canvas.width / imageWidth;
+  const scaleY = canvas.height / imageHeight;
+  context.setTransform(scaleX, 0, 0, scaleY, 0, 0);
+  if (background) context.drawImage(background, 0, 0, imageWidth, imageHeight);
+  const cssPerImagePixel = canvas.width / (window.devicePixelRatio || 1) / imageWidth;
+  const order = { idle: 0, hover: 1, guess: 2, selected: 3 };
+  const styled = objects
+    .flatMap((object) => [styleOf(object.id)].flat().filter(Boolean).map((name) => ({ object, name })))
+    .sort((a, b) => order[a.name] - order[b.name]);
+  for (const { object, name } of styled) {
+    drawOutline(context, object.outline, STYLES[name], cssPerImagePixel);
+  }
+}
