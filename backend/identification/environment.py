@@ -74,7 +74,9 @@ class Environment:
         if len(self.object_ids) == 0:
             raise InvalidEnvironmentError(f"{self.name}: {EMPTY_ENVIRONMENT}")
         if len(set(self.object_ids)) != len(self.object_ids):
-            raise InvalidEnvironmentError(f"{self.name}: object ids must be unique, got {self.object_ids}")
+            raise InvalidEnvironmentError(
+                f"{self.name}: object ids must be unique, got {self.object_ids}"
+            )
         expected = (len(self.object_ids), len(self.feature_names))
         if features.shape != expected:
             raise InvalidEnvironmentError(
@@ -104,7 +106,8 @@ class Environment:
             return self.features[:, self._column[name]]
         except KeyError:
             raise InvalidEnvironmentError(
-                f"{self.name}: raw feature {name!r} is missing; present: {', '.join(self.feature_names)}"
+                f"{self.name}: raw feature {name!r} is missing; "
+                f"present: {', '.join(self.feature_names)}"
             ) from None
 
     def to_dict(self) -> dict[str, object]:

@@ -1,4 +1,4 @@
-"""Object features: raw features from an image and masks, and the contextual feature maps phi_s(o; E).
+"""Object features: raw features from an image and masks, and the contextual maps phi_s(o; E).
 
 Raw features (paper section IV-A) are computed per object from the RGB image and its binary mask
 by :func:`raw_features_2d`; see :data:`backend.identification.environment.RAW_2D_FEATURES`.
@@ -111,9 +111,7 @@ FEATURE_GROUPS: dict[str, FeatureGroup] = {
     for g in (
         FeatureGroup("horizontal", ("x",), ("z_x", "x_centred"), _horizontal),
         FeatureGroup("vertical", ("y",), ("z_y", "y_centred"), _vertical),
-        FeatureGroup(
-            "shape", ("width", "height"), ("z_width", "z_height", "log_aspect"), _shape
-        ),
+        FeatureGroup("shape", ("width", "height"), ("z_width", "z_height", "log_aspect"), _shape),
         FeatureGroup("size", ("area",), ("z_log_area",), _size),
         FeatureGroup(
             "hue", ("hue", "hue_strength"), ("s_cos_h", "s_sin_h", "s_cos_2h", "s_sin_2h"), _hue
@@ -160,7 +158,9 @@ def raw_features_2d(image_rgb: np.ndarray, masks: Sequence[np.ndarray]) -> np.nd
     """
     image = np.asarray(image_rgb)
     if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
-        raise MaskError(f"image must be an (H, W, 3) uint8 RGB array, got {image.shape} {image.dtype}")
+        raise MaskError(
+            f"image must be an (H, W, 3) uint8 RGB array, got {image.shape} {image.dtype}"
+        )
     height, width = image.shape[:2]
     hls = cv2.cvtColor(image, cv2.COLOR_RGB2HLS)
     rows = []

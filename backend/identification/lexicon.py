@@ -1,4 +1,4 @@
-"""The lexicon (symbols and their feature groups, read from a TOML data file) and description parsing."""
+"""The lexicon (symbols and their feature groups, from a TOML data file) and description parsing."""
 
 from __future__ import annotations
 
@@ -128,5 +128,5 @@ def _load_lexicon_cached(path: str) -> Lexicon:
         raise LexiconError(f"lexicon file {path} is not valid TOML: {exc}") from None
     symbols = data.get("symbols")
     if not isinstance(symbols, dict):
-        raise LexiconError(f"lexicon file {path} needs a [symbols] table of `word = \"group\"` lines")
+        raise LexiconError(f'lexicon file {path} needs a [symbols] table of `word = "group"` lines')
     return lexicon_from_mapping(symbols, source=path)

@@ -1,0 +1,817 @@
+"""The discriminative identification model (paper section III, equations 1-10).
+
+P(o | D; E) = softmax_o( sum_{s in D} phi_s(o; E)^T beta_s ), trained by minimising
+
+    objective(beta) = (1 / N) sum_{identifications} KL(p || q)  +  (l2 / 2) ||beta||^2
+
+where N is the number of identifications (the paper's summed loss divided by N, so that solver
+tolerances do not depend on the data size). Its gradient and Hessian are the paper's
+J = sum Phi (q - p) and H = sum Phi (diag q - q q^T) Phi^T, scaled the same way.
+
+Identifications of the same (environment, description) share q, so
+sum_a KL(p_a || q) = sum_a sum_o p_a log p_a - sum_o (sum_a p_a(o)) log q(o): the fit works on
+unique pairs with summed targets and counts. Rows of the design matrix are (pair, object); a
+sparse matrix Phi (rows x parameters) holds phi_s(o; E) in the columns of the symbols of the
+pair's description, and per-pair softmax normalisers are segment sums over contiguous rows.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+import weakref
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+import scipy.optimize
+import scipy.sparse as sp
+from scipy.special import xlogy
+from threadpoolctl import threadpool_limits
+
+from backend.identification.dataset import TARGET_FLOOR, Dataset, selected_mass
+from backend.identification.environment import (
+    EMPTY_ENVIRONMENT,
+    Environment,
+    InvalidEnvironmentError,
+)
+from backend.identification.features import FEATURE_GROUPS
+from backend.identification.lexicon import Lexicon, LexiconError, lexicon_from_mapping, load_lexicon
+
+MODEL_FORMAT = "deixis.identification-model"
+MODEL_FORMAT_VERSION = 1
+ASSOCIATIONS = ("manual", "full")
+SOLVERS = ("newton", "bfgs", "lbfgs")
+DEFAULT_MAX_ITER = {"newton": 100, "bfgs": 5000, "lbfgs": 5000}
+
+
+class NotFittedError(ValueError, AttributeError):
+    """The model is used before :meth:`IdentificationModel.fit` (or :meth:`load`)."""
+
+
+class ModelFileError(ValueError):
+    """A model file is unreadable, corrupted or was written by an incompatible version."""
+
+
+# ----------------------------------------------------------------------------- feature layout
+
+
+@dataclass(frozen=True)
+class FeatureLayout:
+    """Which feature columns each symbol's parameters multiply.
+
+    ``groups`` are the feature groups computed per environment, concatenated into one matrix
+    of ``n_features`` columns. Parameter k belongs to symbol ``param_symbol[k]`` and multiplies
+    feature column ``param_column[k]``; a symbol's parameters are contiguous.
+    """
+
+    symbols: tuple[str, ...]
+    symbol_groups: tuple[tuple[str, ...], ...]
+    groups: tuple[str, ...]
+    param_symbol: np.ndarray
+    param_column: np.ndarray
+    symbol_offset: np.ndarray  # (n_symbols + 1,) start of each symbol's parameters
+
+    @classmethod
+    def build(cls, symbols: Sequence[str], symbol_groups: Sequence[Sequence[str]]) -> FeatureLayout:
+        """The layout for ``symbols`` grounded in ``symbol_groups`` (one tuple per symbol)."""
+        used = {g for gs in symbol_groups for g in gs}
+        groups = tuple(g for g in FEATURE_GROUPS if g in used)
+        group_start = np.cumsum([0] + [FEATURE_GROUPS[g].size for g in groups])
+        start = {g: int(group_start[i]) for i, g in enumerate(groups)}
+        param_symbol: list[int] = []
+        param_column: list[int] = []
+        for s, gs in enumerate(symbol_groups):
+            for g in gs:
+                cols = range(start[g], start[g] + FEATURE_GROUPS[g].size)
+                param_column.extend(cols)
+                param_symbol.extend([s] * len(cols))
+        counts = np.bincount(np.asarray(param_symbol, dtype=np.int64), minlength=len(symbols))
+        return cls(
+            symbols=tuple(symbols),
+            symbol_groups=tuple(tuple(g) for g in symbol_groups),
+            groups=groups,
+            param_symbol=np.asarray(param_symbol, dtype=np.int64),
+            param_column=np.asarray(param_column, dtype=np.int64),
+            symbol_offset=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
+        )
+
+    @property
+    def n_params(self) -> int:
+        """Number of parameters."""
+        return int(self.param_symbol.size)
+
+    @property
+    def n_features(self) -> int:
+        """Number of feature columns of :meth:`features`."""
+        return sum(FEATURE_GROUPS[g].size for g in self.groups)
+
+    def features(self, env: Environment) -> np.ndarray:
+        """The concatenated group features of ``env``, shape (n_objects, n_features)."""
+        if env.n_objects == 0:
+            raise InvalidEnvironmentError(f"{env.name}: {EMPTY_ENVIRONMENT}")
+        missing = [g for g in self.groups for r in FEATURE_GROUPS[g].requires if not env.has(r)]
+        if missing:
+            raise InvalidEnvironmentError(
+                f"{env.name}: lacks the raw features of feature group(s) "
+                f"{', '.join(sorted(set(missing)))} "
+                f"that the model uses; present: {', '.join(env.feature_names)}"
+            )
+        return np.column_stack([FEATURE_GROUPS[g].compute(env) for g in self.groups])
+
+    def feature_maps(self) -> dict[str, list[dict[str, str]]]:
+        """Each symbol's parameters as (group, feature name), JSON-ready."""
+        names = [(g, out) for g in self.groups for out in FEATURE_GROUPS[g].outputs]
+        return {
+            s: [
+                {"group": names[c][0], "feature": names[c][1]}
+                for c in self.param_column[self.symbol_offset[i] : self.symbol_offset[i + 1]]
+            ]
+            for i, s in enumerate(self.symbols)
+        }
+
+    def weight_matrix(self, coef: np.ndarray) -> np.ndarray:
+        """Parameters as a (n_features, n_symbols) matrix W: scores = F @ W[:, symbols].sum(1)."""
+        w = np.zeros((self.n_features, len(self.symbols)))
+        np.add.at(w, (self.param_column, self.param_symbol), coef)
+        return w
+
+
+def _ragged_arange(lengths: np.ndarray) -> np.ndarray:
+    """Concatenation of arange(n) for every n in ``lengths``."""
+    lengths = np.asarray(lengths, dtype=np.int64)
+    total = int(lengths.sum())
+    starts = np.cumsum(lengths) - lengths
+    return np.arange(total, dtype=np.int64) - np.repeat(starts, lengths)
+
+
+# ----------------------------------------------------------------------------- design
+
+
+@dataclass
+class Design:
+    """The training data compiled for one feature layout: unique (environment, description) pairs.
+
+    Rows are (pair, object), contiguous per pair. ``target_sum`` is sum_a p_a(o) over the pair's
+    identifications, ``selected_count`` how many of them selected the object, ``count`` the number
+    of identifications per pair and ``neg_entropy`` sum_a sum_o p_a log p_a per pair.
+    """
+
+    phi: sp.csr_matrix  # (n_rows, n_params)
+    pair_start: np.ndarray  # (n_pairs + 1,)
+    row_pair: np.ndarray  # (n_rows,)
+    row_object: np.ndarray  # (n_rows,) object index within its environment
+    target_sum: np.ndarray  # (n_rows,)
+    selected_count: np.ndarray  # (n_rows,)
+    count: np.ndarray  # (n_pairs,)
+    neg_entropy: np.ndarray  # (n_pairs,)
+    pair_environment: np.ndarray  # (n_pairs,) index into environment_names
+    pair_description: list[tuple[str, ...]]
+    environment_names: tuple[str, ...]
+
+    @property
+    def n_pairs(self) -> int:
+        """Number of unique (environment, description) pairs."""
+        return int(self.count.size)
+
+    @property
+    def n_identifications(self) -> int:
+        """Number of identifications."""
+        return int(self.count.sum())
+
+    def segment_matrix(self) -> sp.csr_matrix:
+        """The (n_pairs, n_rows) indicator of which rows belong to which pair."""
+        n_rows = self.row_pair.size
+        return sp.csr_matrix(
+            (np.ones(n_rows), np.arange(n_rows), self.pair_start), shape=(self.n_pairs, n_rows)
+        )
+
+    def subset(self, pair_mask: np.ndarray) -> Design:
+        """The design restricted to the pairs where ``pair_mask`` is true."""
+        pairs = np.flatnonzero(pair_mask)
+        lengths = np.diff(self.pair_start)[pairs]
+        rows = np.repeat(self.pair_start[pairs], lengths) + _ragged_arange(lengths)
+        return Design(
+            phi=self.phi[rows],
+            pair_start=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
+            row_pair=np.repeat(np.arange(pairs.size), lengths),
+            row_object=self.row_object[rows],
+            target_sum=self.target_sum[rows],
+            selected_count=self.selected_count[rows],
+            count=self.count[pairs],
+            neg_entropy=self.neg_entropy[pairs],
+            pair_environment=self.pair_environment[pairs],
+            pair_description=[self.pair_description[i] for i in pairs],
+            environment_names=self.environment_names,
+        )
+
+
+def compile_design(
+    dataset: Dataset, layout: FeatureLayout, lexicon: Lexicon, floor: float = TARGET_FLOOR
+) -> Design:
+    """Group ``dataset`` into unique pairs and build the sparse design matrix for ``layout``."""
+    env_names = tuple(dataset.environments)
+    env_index = {n: i for i, n in enumerate(env_names)}
+    envs = [dataset.environments[n] for n in env_names]
+    object_index = [{o: j for j, o in enumerate(e.object_ids)} for e in envs]
+    env_sizes = np.array([e.n_objects for e in envs], dtype=np.int64)
+    symbol_index = {s: i for i, s in enumerate(layout.symbols)}
+    parsed: dict[tuple[str, ...], tuple[str, ...]] = {}
+
+    pair_of: dict[tuple[int, tuple[str, ...]], int] = {}
+    ident_pair: list[int] = []
+    sel_ident: list[int] = []
+    sel_object: list[int] = []
+    n_selected: list[int] = []
+    for a, ident in enumerate(dataset.identifications):
+        desc = parsed.get(ident.description)
+        if desc is None:
+            desc = tuple(sorted(lexicon.parse(ident.description)))
+            parsed[ident.description] = desc
+        e = env_index[ident.environment]
+        i = pair_of.setdefault((e, desc), len(pair_of))
+        ident_pair.append(i)
+        lookup = object_index[e]
+        chosen = {lookup[o] for o in ident.selected}
+        sel_object.extend(chosen)
+        sel_ident.extend([a] * len(chosen))
+        n_selected.append(len(chosen))
+
+    n_pairs = len(pair_of)
+    pair_environment = np.empty(n_pairs, dtype=np.int64)
+    pair_description: list[tuple[str, ...]] = [()] * n_pairs
+    for (e, desc), i in pair_of.items():
+        pair_environment[i] = e
+        pair_description[i] = desc
+    ident_pair_arr = np.asarray(ident_pair, dtype=np.int64)
+    count = np.bincount(ident_pair_arr, minlength=n_pairs).astype(np.float64)
+    lengths = env_sizes[pair_environment]
+    pair_start = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    n_rows = int(pair_start[-1])
+    row_pair = np.repeat(np.arange(n_pairs), lengths)
+    row_object = _ragged_arange(lengths)
+
+    # Summed targets: every identification puts `floor` on every object, plus
+    # (selected_mass - floor) on each object it selected (dataset.selected_mass is the one formula).
+    k = np.asarray(n_selected, dtype=np.float64)
+    n_obj = lengths[ident_pair_arr].astype(np.float64)
+    mass = selected_mass(n_obj, k, floor)
+    sel_ident_arr = np.asarray(sel_ident, dtype=np.int64)
+    sel_rows = pair_start[ident_pair_arr[sel_ident_arr]] + np.asarray(sel_object, dtype=np.int64)
+    target_sum = count[row_pair] * floor
+    target_sum += np.bincount(sel_rows, weights=mass[sel_ident_arr] - floor, minlength=n_rows)
+    selected_count = np.bincount(sel_rows, minlength=n_rows).astype(np.float64)
+    per_ident = xlogy(k * mass, mass) + xlogy((n_obj - k) * floor, floor)
+    neg_entropy = np.bincount(ident_pair_arr, weights=per_ident, minlength=n_pairs)
+
+    phi = _design_matrix(layout, envs, pair_environment, pair_description, pair_start, symbol_index)
+    return Design(
+        phi=phi,
+        pair_start=pair_start,
+        row_pair=row_pair,
+        row_object=row_object,
+        target_sum=target_sum,
+        selected_count=selected_count,
+        count=count,
+        neg_entropy=neg_entropy,
+        pair_environment=pair_environment,
+        pair_description=pair_description,
+        environment_names=env_names,
+    )
+
+
+def _design_matrix(
+    layout: FeatureLayout,
+    envs: list[Environment],
+    pair_environment: np.ndarray,
+    pair_description: list[tuple[str, ...]],
+    pair_start: np.ndarray,
+    symbol_index: dict[str, int],
+) -> sp.csr_matrix:
+    """Phi with one row per (pair, object): phi_s(o; E) in the parameter columns of s in D."""
+    feats = [layout.features(e) for e in envs]
+    env_offset = np.concatenate([[0], np.cumsum([f.shape[0] for f in feats])]).astype(np.int64)
+    all_features = np.vstack(feats) if feats else np.zeros((0, layout.n_features))
+    n_rows, n_params = int(pair_start[-1]), layout.n_params
+    # One term per (pair, symbol of its description).
+    term_pair = np.repeat(
+        np.arange(len(pair_description)), [len(d) for d in pair_description]
+    ).astype(np.int64)
+    term_symbol = np.fromiter(
+        (symbol_index[s] for d in pair_description for s in d), dtype=np.int64, count=term_pair.size
+    )
+    # Expand each term over the pair's objects ...
+    n_obj = np.diff(pair_start)[term_pair]
+    obj = _ragged_arange(n_obj)
+    t_row = np.repeat(pair_start[term_pair], n_obj) + obj
+    t_global_obj = np.repeat(env_offset[pair_environment[term_pair]], n_obj) + obj
+    t_symbol = np.repeat(term_symbol, n_obj)
+    # ... and over the symbol's parameters.
+    n_par = np.diff(layout.symbol_offset)[t_symbol]
+    col = np.repeat(layout.symbol_offset[t_symbol], n_par) + _ragged_arange(n_par)
+    row = np.repeat(t_row, n_par)
+    values = all_features[np.repeat(t_global_obj, n_par), layout.param_column[col]]
+    phi = sp.csr_matrix((values, (row, col)), shape=(n_rows, n_params))
+    phi.sum_duplicates()
+    return phi
+
+
+# ----------------------------------------------------------------------------- loss
+
+
+class Objective:
+    """Mean KL loss, gradient and Hessian of a :class:`Design` (plus L2), fully vectorised."""
+
+    def __init__(self, design: Design, l2: float = 0.0) -> None:
+        self.design = design
+        self.l2 = float(l2)
+        self.n = max(design.n_identifications, 1)
+        self._phi_t = design.phi.T.tocsr()
+        self._segments = design.segment_matrix()
+        self._row_count = design.count[design.row_pair]
+        self._constant = float(design.neg_entropy.sum())
+        self._starts = design.pair_start[:-1]
+
+    def log_q(self, beta: np.ndarray) -> np.ndarray:
+        """log q for every row (per-pair log-softmax of the scores)."""
+        d = self.design
+        scores = d.phi @ beta
+        if scores.size == 0:
+            return scores
+        shifted = scores - np.maximum.reduceat(scores, self._starts)[d.row_pair]
+        log_z = np.log(self._segments @ np.exp(shifted))
+        return shifted - log_z[d.row_pair]
+
+    def loss(self, beta: np.ndarray) -> float:
+        """The objective value."""
+        log_q = self.log_q(beta)
+        kl = self._constant - float(self.design.target_sum @ log_q)
+        return kl / self.n + 0.5 * self.l2 * float(beta @ beta)
+
+    def loss_grad(self, beta: np.ndarray) -> tuple[float, np.ndarray]:
+        """The objective and its gradient (1/N) sum Phi (q - p) + l2 beta."""
+        log_q = self.log_q(beta)
+        q = np.exp(log_q)
+        kl = self._constant - float(self.design.target_sum @ log_q)
+        grad = self._phi_t @ (self._row_count * q - self.design.target_sum)
+        return kl / self.n + 0.5 * self.l2 * float(beta @ beta), grad / self.n + self.l2 * beta
+
+    def hessian(self, beta: np.ndarray) -> np.ndarray:
+        """(1/N) sum Phi (diag q - q q^T) Phi^T + l2 I, dense (n_params, n_params)."""
+        q = np.exp(self.log_q(beta))
+        d = self.design
+        weighted = d.phi.multiply((self._row_count * q)[:, None]).tocsr()
+        first = (self._phi_t @ weighted).toarray()
+        mean_phi = self._segments @ d.phi.multiply(q[:, None]).tocsr()  # (pairs, params): Phi q
+        second = (mean_phi.T @ mean_phi.multiply(d.count[:, None]).tocsr()).toarray()
+        h = (first - second) / self.n
+        h[np.diag_indices_from(h)] += self.l2
+        return h
+
+
+@dataclass
+class FitResult:
+    """What a solver returns."""
+
+    beta: np.ndarray
+    loss: float
+    n_iter: int
+    converged: bool
+    message: str
+
+
+def _newton(objective: Objective, beta0: np.ndarray, tol: float, max_iter: int) -> FitResult:
+    """Newton's method with the analytic Hessian and a backtracking (Armijo) line search."""
+    beta = beta0.copy()
+    loss, grad = objective.loss_grad(beta)
+    for iteration in range(max_iter):
+        if float(np.max(np.abs(grad), initial=0.0)) < tol:
+            return FitResult(beta, loss, iteration, True, "gradient below tolerance")
+        step = _newton_step(objective.hessian(beta), grad)
+        slope = float(grad @ step)
+        t = 1.0
+        while True:
+            candidate = beta + t * step
+            new_loss = objective.loss(candidate)
+            if new_loss <= loss + 1e-4 * t * slope or t < 1e-10:
+                break
+            t *= 0.5
+        if t < 1e-10:
+            return FitResult(beta, loss, iteration, False, "line search failed")
+        beta = candidate
+        loss, grad = objective.loss_grad(beta)
+    converged = float(np.max(np.abs(grad), initial=0.0)) < tol
+    return FitResult(beta, loss, max_iter, converged, "maximum number of iterations reached")
+
+
+def _newton_step(hessian: np.ndarray, grad: np.ndarray) -> np.ndarray:
+    """Solve H d = -g by Cholesky, adding damping where H is singular (unused parameters)."""
+    damping = 0.0
+    scale = max(float(np.max(np.abs(np.diag(hessian)), initial=0.0)), 1e-12)
+    for _ in range(12):
+        try:
+            factor = scipy.linalg.cho_factor(
+                hessian + damping * np.eye(hessian.shape[0]), check_finite=False
+            )
+            return -scipy.linalg.cho_solve(factor, grad, check_finite=False)
+        except np.linalg.LinAlgError:
+            damping = scale * 1e-10 if damping == 0.0 else damping * 100.0
+    return -grad
+
+
+def _scipy(
+    objective: Objective, beta0: np.ndarray, method: str, tol: float, max_iter: int
+) -> FitResult:
+    options = {"maxiter": max_iter, "gtol": tol}
+    result = scipy.optimize.minimize(
+        objective.loss_grad, beta0, jac=True, method=method, options=options
+    )
+    return FitResult(
+        np.asarray(result.x),
+        float(result.fun),
+        int(result.nit),
+        bool(result.success),
+        str(result.message),
+    )
+
+
+def solve(objective: Objective, solver: str, tol: float, max_iter: int) -> FitResult:
+    """Minimise ``objective`` from beta = 0 with ``solver`` (one of :data:`SOLVERS`)."""
+    beta0 = np.zeros(objective.design.phi.shape[1])
+    with threadpool_limits(limits=1, user_api="blas"):
+        if solver == "newton":
+            return _newton(objective, beta0, tol, max_iter)
+        if solver == "bfgs":
+            return _scipy(objective, beta0, "BFGS", tol, max_iter)
+        if solver == "lbfgs":
+            return _scipy(objective, beta0, "L-BFGS-B", tol, max_iter)
+    raise ValueError(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}")
+
+
+# ----------------------------------------------------------------------------- model
+
+
+class IdentificationModel:
+    """P(o | D; E) ∝ exp(sum_{s in D} phi_s(o; E)^T beta_s), scikit-learn style.
+
+    Parameters
+    ----------
+    lexicon : Lexicon or None
+        Symbols and their feature groups; None loads the bundled paper lexicon at fit time.
+    association : {"manual", "full"}
+        "manual": each symbol uses its lexicon feature group (the paper). "full": every symbol
+        uses every feature group available in all training environments (the paper's "general
+        setting"; pair it with ``l2`` > 0).
+    l2 : float
+        Strength of the penalty (l2 / 2) ||beta||^2 added to the mean KL per identification.
+    solver : {"newton", "bfgs", "lbfgs"}
+        Newton with the analytic Hessian and line search, scipy BFGS (the paper's choice), or
+        scipy L-BFGS-B.
+    tol : float
+        Stop when the largest gradient component is below ``tol``.
+    max_iter : int or None
+        Iteration limit of the solver; None: 100 for Newton, 5000 for BFGS and L-BFGS-B.
+    target_floor : float
+        Mass of unselected objects in the target distributions (0.005 in the paper).
+
+    Attributes (set by :meth:`fit`)
+    ----------
+    coef_ : ndarray (n_params,)        all parameters; per symbol in :attr:`coef_by_symbol_`
+    lexicon_ : Lexicon                 the lexicon the model was trained with
+    symbol_groups_ : dict[str, tuple]  each symbol's feature groups
+    n_iter_, converged_, training_loss_, n_identifications_, n_pairs_, symbol_counts_,
+    fit_seconds_, solver_message_, version_ (content hash of the parameters and feature maps)
+    """
+
+    def __init__(
+        self,
+        lexicon: Lexicon | None = None,
+        association: str = "manual",
+        l2: float = 0.0,
+        solver: str = "newton",
+        tol: float = 1e-6,
+        max_iter: int | None = None,
+        target_floor: float = TARGET_FLOOR,
+    ) -> None:
+        self.lexicon = lexicon
+        self.association = association
+        self.l2 = l2
+        self.solver = solver
+        self.tol = tol
+        self.max_iter = max_iter
+        self.target_floor = target_floor
+
+    # -- hyperparameters
+
+    def get_params(self) -> dict[str, Any]:
+        """The hyperparameters (without the lexicon)."""
+        return {
+            "association": self.association,
+            "l2": self.l2,
+            "solver": self.solver,
+            "tol": self.tol,
+            "max_iter": self.max_iter,
+            "target_floor": self.target_floor,
+        }
+
+    def _check_params(self) -> None:
+        if self.association not in ASSOCIATIONS:
+            raise ValueError(
+                f"association must be one of {', '.join(ASSOCIATIONS)}, got {self.association!r}"
+            )
+        if self.solver not in SOLVERS:
+            raise ValueError(f"solver must be one of {', '.join(SOLVERS)}, got {self.solver!r}")
+        if not (isinstance(self.l2, int | float) and math.isfinite(self.l2) and self.l2 >= 0):
+            raise ValueError(f"l2 must be a finite number >= 0, got {self.l2!r}")
+        if not (self.tol > 0):
+            raise ValueError(f"tol must be > 0, got {self.tol!r}")
+        if self.max_iter is not None and not (
+            isinstance(self.max_iter, int) and self.max_iter >= 1
+        ):
+            raise ValueError(f"max_iter must be an integer >= 1, got {self.max_iter!r}")
+        if not (0 <= self.target_floor < 1):
+            raise ValueError(f"target_floor must be in [0, 1), got {self.target_floor!r}")
+
+    def layout_for(self, dataset: Dataset) -> FeatureLayout:
+        """The feature layout the hyperparameters give on ``dataset``."""
+        self._check_params()
+        lexicon = self.lexicon if self.lexicon is not None else load_lexicon()
+        if self.association == "manual":
+            groups: list[tuple[str, ...]] = [(lexicon.group(s),) for s in lexicon.symbols]
+        else:
+            available = tuple(
+                g
+                for g, fg in FEATURE_GROUPS.items()
+                if dataset.environments
+                and all(all(e.has(r) for r in fg.requires) for e in dataset.environments.values())
+            )
+            groups = [available] * len(lexicon.symbols)
+        return FeatureLayout.build(lexicon.symbols, groups)
+
+    # -- fitting
+
+    def fit(self, dataset: Dataset) -> IdentificationModel:
+        """Fit the parameters to ``dataset``'s identifications; returns self."""
+        if len(dataset) == 0:
+            raise ValueError("the dataset has no identifications to train on")
+        layout = self.layout_for(dataset)
+        lexicon = self.lexicon if self.lexicon is not None else load_lexicon()
+        start = time.perf_counter()
+        design = compile_design(dataset, layout, lexicon, self.target_floor)
+        self.fit_design(design, layout, lexicon)
+        self.fit_seconds_ = time.perf_counter() - start
+        return self
+
+    def fit_design(
+        self, design: Design, layout: FeatureLayout, lexicon: Lexicon
+    ) -> IdentificationModel:
+        """Fit to an already compiled design (used by cross-validation); returns self."""
+        self._check_params()
+        start = time.perf_counter()
+        max_iter = self.max_iter or DEFAULT_MAX_ITER[self.solver]
+        result = solve(Objective(design, self.l2), self.solver, self.tol, max_iter)
+        self._set_fitted(layout, lexicon, result.beta)
+        self.n_iter_ = result.n_iter
+        self.converged_ = result.converged
+        self.solver_message_ = result.message
+        self.training_loss_ = result.loss
+        self.n_identifications_ = design.n_identifications
+        self.n_pairs_ = design.n_pairs
+        self.symbol_counts_ = _symbol_counts(design, layout.symbols)
+        self.fit_seconds_ = time.perf_counter() - start
+        return self
+
+    def _set_fitted(self, layout: FeatureLayout, lexicon: Lexicon, beta: np.ndarray) -> None:
+        self.layout_ = layout
+        self.lexicon_ = lexicon
+        self.coef_ = np.asarray(beta, dtype=np.float64)
+        self.symbol_groups_ = dict(zip(layout.symbols, layout.symbol_groups, strict=True))
+        self._weights = layout.weight_matrix(self.coef_)
+        self._symbol_column = {s: i for i, s in enumerate(layout.symbols)}
+        self._cache: weakref.WeakKeyDictionary[Environment, np.ndarray] = (
+            weakref.WeakKeyDictionary()
+        )
+        self._desc_cache: dict[Any, np.ndarray] = {}
+        self.version_ = _content_hash(self._content())[:16]
+
+    @property
+    def coef_by_symbol_(self) -> dict[str, np.ndarray]:
+        """beta_s for every symbol."""
+        self._check_fitted()
+        off = self.layout_.symbol_offset
+        return {s: self.coef_[off[i] : off[i + 1]] for i, s in enumerate(self.layout_.symbols)}
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "coef_"):
+            raise NotFittedError(
+                "this IdentificationModel is not fitted yet; call fit(dataset) or load a model file"
+            )
+
+    # -- prediction
+
+    def environment_features(self, environment: Environment) -> np.ndarray:
+        """The model's feature matrix of ``environment`` (cached per Environment object)."""
+        self._check_fitted()
+        feats = self._cache.get(environment)
+        if feats is None:
+            feats = self.layout_.features(environment)
+            feats.setflags(write=False)
+            self._cache[environment] = feats
+        return feats
+
+    def _description_weights(self, description: str | Sequence[str]) -> np.ndarray:
+        key = description if isinstance(description, str) else tuple(description)
+        w = self._desc_cache.get(key)
+        if w is None:
+            symbols = self.lexicon_.parse(description)
+            w = self._weights[:, [self._symbol_column[s] for s in symbols]].sum(axis=1)
+            if len(self._desc_cache) < 4096:
+                self._desc_cache[key] = w
+        return w
+
+    def decision_function(
+        self, environment: Environment, description: str | Sequence[str]
+    ) -> np.ndarray:
+        """Scores sum_{s in D} phi_s(o; E)^T beta_s per object (log-probabilities + a constant)."""
+        self._check_fitted()
+        w = self._description_weights(description)
+        return self.environment_features(environment) @ w
+
+    def predict_proba(
+        self, environment: Environment, description: str | Sequence[str]
+    ) -> np.ndarray:
+        """P(o | D; E) for every object, shape (n_objects,), in the environment's object order.
+
+        Raises :class:`NotFittedError` before fitting, :class:`UnknownSymbolError` for a word
+        outside the lexicon and :class:`InvalidEnvironmentError` for an unusable environment.
+        """
+        scores = self.decision_function(environment, description)
+        e = np.exp(scores - scores.max())
+        return e / e.sum()
+
+    def explain(
+        self, environment: Environment, description: str | Sequence[str]
+    ) -> dict[str, np.ndarray]:
+        """Each symbol's score contribution phi_s(o; E)^T beta_s per object, shape (n_objects,)."""
+        self._check_fitted()
+        symbols = self.lexicon_.parse(description)
+        feats = self.environment_features(environment)
+        return {s: feats @ self._weights[:, self._symbol_column[s]] for s in symbols}
+
+    # -- persistence
+
+    def _content(self) -> dict[str, Any]:
+        return {
+            "lexicon": self.lexicon_.to_dict(),
+            "symbol_groups": {s: list(g) for s, g in self.symbol_groups_.items()},
+            "feature_maps": self.layout_.feature_maps(),
+            "coef": {s: c.tolist() for s, c in self.coef_by_symbol_.items()},
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fitted model as a JSON-ready dict (format version, lexicon, feature maps, parameters,
+        training metrics, and a checksum of the content)."""
+        self._check_fitted()
+        content = self._content()
+        return {
+            "format": MODEL_FORMAT,
+            "format_version": MODEL_FORMAT_VERSION,
+            "version": self.version_,
+            "hyperparameters": self.get_params(),
+            **content,
+            "training": {
+                "n_identifications": getattr(self, "n_identifications_", None),
+                "n_pairs": getattr(self, "n_pairs_", None),
+                "n_iter": getattr(self, "n_iter_", None),
+                "converged": getattr(self, "converged_", None),
+                "loss": getattr(self, "training_loss_", None),
+                "fit_seconds": getattr(self, "fit_seconds_", None),
+                "symbol_counts": getattr(self, "symbol_counts_", None),
+            },
+            "checksum": _content_hash(content),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> IdentificationModel:
+        """Rebuild a fitted model from :meth:`to_dict`; raises :class:`ModelFileError` if bad."""
+        _require(isinstance(data, dict), "a model file must hold a JSON object")
+        _require(
+            data.get("format") == MODEL_FORMAT,
+            f"not a Deixis model file (format {data.get('format')!r})",
+        )
+        version = data.get("format_version")
+        _require(
+            version == MODEL_FORMAT_VERSION,
+            f"model format version {version!r} is not supported "
+            f"(this Deixis reads {MODEL_FORMAT_VERSION}); "
+            "retrain with `deixis train`",
+        )
+        missing = [
+            k
+            for k in ("lexicon", "symbol_groups", "feature_maps", "coef", "checksum")
+            if k not in data
+        ]
+        _require(not missing, f"model file lacks {', '.join(missing)}")
+        content = {k: data[k] for k in ("lexicon", "symbol_groups", "feature_maps", "coef")}
+        _require(
+            _content_hash(content) == data["checksum"],
+            "model file is corrupted: its checksum does not match its parameters; "
+            "retrain or restore it",
+        )
+        try:
+            lexicon = lexicon_from_mapping(content["lexicon"], source="model file lexicon")
+        except LexiconError as exc:
+            raise ModelFileError(str(exc)) from None
+        groups = content["symbol_groups"]
+        _require(
+            isinstance(groups, dict) and list(groups) == list(lexicon.symbols),
+            "model file's symbol_groups do not match its lexicon",
+        )
+        unknown = sorted({g for gs in groups.values() for g in gs} - set(FEATURE_GROUPS))
+        _require(
+            not unknown, f"model uses feature group(s) {', '.join(unknown)} unknown to this version"
+        )
+        layout = FeatureLayout.build(lexicon.symbols, [tuple(groups[s]) for s in lexicon.symbols])
+        _require(
+            layout.feature_maps() == content["feature_maps"],
+            "model's feature maps differ from this version's feature definitions; "
+            "retrain the model",
+        )
+        coef = content["coef"]
+        _require(
+            isinstance(coef, dict) and list(coef) == list(lexicon.symbols),
+            "coef must list every symbol",
+        )
+        beta = np.concatenate(
+            [np.asarray(coef[s], dtype=np.float64).ravel() for s in lexicon.symbols]
+        )
+        _require(
+            beta.size == layout.n_params and bool(np.all(np.isfinite(beta))),
+            "coef has the wrong size or non-finite values",
+        )
+        hyper = data.get("hyperparameters", {})
+        model = cls(lexicon=lexicon, **{k: hyper[k] for k in cls().get_params() if k in hyper})
+        model._set_fitted(layout, lexicon, beta)
+        training = data.get("training") or {}
+        for key, attr in (
+            ("n_identifications", "n_identifications_"),
+            ("n_pairs", "n_pairs_"),
+            ("n_iter", "n_iter_"),
+            ("converged", "converged_"),
+            ("loss", "training_loss_"),
+            ("fit_seconds", "fit_seconds_"),
+            ("symbol_counts", "symbol_counts_"),
+        ):
+            if training.get(key) is not None:
+                setattr(model, attr, training[key])
+        return model
+
+    def save(self, path: str | Path) -> None:
+        """Write the model as JSON (atomically: a temporary file renamed into place)."""
+        path = Path(path)
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps(self.to_dict(), indent=1), encoding="utf-8")
+        tmp.replace(path)
+
+    @classmethod
+    def load(cls, path: str | Path) -> IdentificationModel:
+        """Read a model JSON file; raises :class:`ModelFileError` naming the file on any problem."""
+        path = Path(path)
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise ModelFileError(
+                f"model file {path} does not exist; train one with `deixis train`"
+            ) from None
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise ModelFileError(f"model file {path} is not valid JSON: {exc}") from None
+        try:
+            return cls.from_dict(data)
+        except ModelFileError as exc:
+            raise ModelFileError(f"model file {path}: {exc}") from None
+        except (TypeError, KeyError, ValueError) as exc:
+            raise ModelFileError(f"model file {path} is malformed: {exc}") from None
+
+
+def _symbol_counts(design: Design, symbols: Sequence[str]) -> dict[str, int]:
+    """How many training identifications use each symbol."""
+    counts = dict.fromkeys(symbols, 0)
+    for description, count in zip(design.pair_description, design.count, strict=True):
+        for s in description:
+            counts[s] += int(count)
+    return counts
+
+
+def _require(condition: bool, message: str) -> None:
+    if not condition:
+        raise ModelFileError(message)
+
+
+def _content_hash(content: dict[str, Any]) -> str:
+    canonical = json.dumps(content, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(canonical.encode("utf-8")).hexdigest()
