@@ -1,0 +1,584 @@
+"""Live 3D demo view (viser): a simulated PR2 identifies and grasps the described block.
+
+The view shows the table, the blocks and the PR2 as they move in pybullet physics. A physics thread
+steps the world while nothing else does; a render thread reads the poses and pushes them to every
+browser in one ``server.atomic()`` batch per frame (~30 Hz). A description typed in the GUI is
+parsed with the lexicon (unknown words are refused with a message) and handed to a worker thread,
+so the view stays responsive while perception, identification and planning run. The identification
+distribution is drawn on the blocks (a coloured plate under each block and a label above it), then
+the grasp direction, the planned gripper path, and the robot executes.
+
+Run it with ``deixis viewer`` (see ``docs/viewer.md``) or :func:`main`.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pybullet as p
+import viser
+
+from backend.identification.lexicon import DescriptionError, Lexicon, load_lexicon
+from sim import world
+from sim.scene import Scene, load_scene, paper_scene_paths
+from sim.viewer_draw import (
+    grasp_arrows,
+    probability_colors,
+    probability_label,
+    xyzw_to_wxyz,
+)
+
+FRAME_RATE = 30.0
+PHYSICS_DT = 1.0 / 240.0
+#: Poses that moved less than this (metres, or quaternion components) are not re-sent.
+POSE_EPSILON = 1e-5
+PLATE_MARGIN = 0.025
+PLATE_HEIGHT = 0.002
+NO_PAPER_SCENE = "(none)"
+CAMERA_POSITION = (1.1, -1.7, 1.0)
+CAMERA_LOOK_AT = (0.0, -0.05, 0.0)
+
+#: Signature of a block-click hook: block id -> markdown shown in the GUI (issue 6 will plug in
+#: generated descriptions here), or None to show nothing.
+BlockClickHook = Callable[[str], "str | None"]
+
+
+@dataclass
+class SimWorld:
+    """One pybullet client holding the table, the scene's blocks and, when available, the PR2."""
+
+    client: int
+    scene: Scene
+    bodies: dict[str, int]
+    robot: Any = None
+    lock: threading.RLock = field(default_factory=threading.RLock)
+
+    def close(self) -> None:
+        """Disconnect the pybullet client."""
+        with self.lock:
+            p.disconnect(physicsClientId=self.client)
+
+
+def build_world(scene: Scene, seed: int = 0, with_robot: bool = True) -> SimWorld:
+    """A fresh pybullet world for ``scene``, with the PR2 if ``with_robot`` and its model loads."""
+    client = world.connect()
+    p.setTimeStep(PHYSICS_DT, physicsClientId=client)
+    bodies = world.build_scene(client, scene, seed=seed)
+    robot = _load_robot(client) if with_robot else None
+    return SimWorld(client, scene, bodies, robot)
+
+
+def _load_robot(client: int) -> Any:
+    """The PR2 in ``client`` holding its initial pose, or None if the robot model is missing."""
+    try:
+        from sim.robot import pr2
+    except ImportError:
+        return None
+    robot = pr2.load_pr2(client)
+    _hold_pose(robot)
+    return robot
+
+
+def _hold_pose(robot: Any) -> None:
+    """Position-control every movable joint at its current angle, so the idle robot does not sag."""
+    indices, angles = [], []
+    for index in sorted(set(robot.joints.values())):
+        info = p.getJointInfo(robot.body, index, physicsClientId=robot.client)
+        if info[2] in (p.JOINT_REVOLUTE, p.JOINT_PRISMATIC):
+            indices.append(index)
+            angles.append(p.getJointState(robot.body, index, physicsClientId=robot.client)[0])
+    # Well above the URDF efforts: the real PR2's counterbalance is not modelled.
+    forces = [5000.0 if p.getJointInfo(robot.body, i, physicsClientId=robot.client)[2]
+              == p.JOINT_PRISMATIC else 300.0 for i in indices]
+    p.setJointMotorControlArray(
+        robot.body, indices, p.POSITION_CONTROL, targetPositions=angles, forces=forces,
+        physicsClientId=robot.client,
+    )
+
+
+def default_scene() -> Scene:
+    """The first paper environment, or a seeded random scene if the paper scenes are missing."""
+    paths = paper_scene_paths()
+    if paths:
+        return load_scene(paths[0])
+    return random_scene(seed=0)
+
+
+def random_scene(seed: int | None = None, n_blocks: int | None = None) -> Scene:
+    """A random scene from ``sim.generate`` (3-10 blocks unless ``n_blocks`` is given)."""
+    from sim import generate  # the scene generator is optional at import time of the viewer
+
+    seed = int(np.random.default_rng().integers(1_000_000)) if seed is None else seed
+    rng = np.random.default_rng(seed)
+    count = int(rng.integers(3, 11)) if n_blocks is None else n_blocks
+    return generate.random_scene(rng, count, name=f"random_{seed}")
+
+
+class DemoViewer:
+    """The live view: scene nodes mirroring a pybullet world, and the GUI that drives the demo."""
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        scene: Scene,
+        *,
+        model_path: Path | None = None,
+        lexicon: Lexicon | None = None,
+        with_robot: bool = True,
+        start_threads: bool = True,
+    ) -> None:
+        self.server = server
+        self.lexicon = lexicon or load_lexicon()
+        self.model_path = model_path
+        self.with_robot = with_robot
+        self.on_block_click: BlockClickHook | None = None
+        self.runs_started = 0
+        self.block_nodes: dict[str, viser.BoxHandle] = {}
+        self._sent_poses: dict[str, np.ndarray] = {}
+        self._sent_joints: np.ndarray | None = None
+        self._overlay: list[Any] = []
+        self._busy = threading.Lock()
+        self._stop = threading.Event()
+        self._physics_on = threading.Event()
+        self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="deixis-viewer-worker")
+        self._threads: list[threading.Thread] = []
+        self.world = build_world(scene, with_robot=with_robot)
+        self.urdf = self._add_robot_model()
+        self._set_up_camera()
+        self._add_table()
+        self._build_gui()
+        self._add_block_nodes()
+        self.render_frame()
+        self._physics_on.set()
+        if start_threads:
+            self._start_threads()
+
+    # ------------------------------------------------------------------------------ scene nodes
+
+    def _set_up_camera(self) -> None:
+        self.server.scene.set_up_direction("+z")
+        self.server.initial_camera.position = CAMERA_POSITION
+        self.server.initial_camera.look_at = CAMERA_LOOK_AT
+
+    def _add_table(self) -> None:
+        """Static nodes: the floor, the table top and its legs (from ``sim.world.TABLE``)."""
+        table, scene = world.TABLE, self.server.scene
+        scene.add_box(
+            "/floor", color=_rgb255(table.floor_rgb), dimensions=(4.0, 4.0, 0.02),
+            position=(0.0, 0.0, table.floor_z - 0.01), cast_shadow=False,
+        )
+        scene.add_box(
+            "/table/top", color=_rgb255(table.rgb),
+            dimensions=(table.size_x, table.size_y, table.thickness),
+            position=(0.0, 0.0, -table.thickness / 2),
+        )
+        leg_height = table.height - table.thickness
+        for i, leg in enumerate(table.leg_positions()):
+            scene.add_box(
+                f"/table/leg{i}", color=_rgb255(table.rgb),
+                dimensions=(table.leg_width, table.leg_width, leg_height), position=tuple(leg),
+            )
+
+    def _add_block_nodes(self) -> None:
+        """One box node per block, coloured like its pybullet body, clickable."""
+        for block in self.world.scene.blocks:
+            node = self.server.scene.add_box(
+                f"/blocks/{block.id}", color=_rgb255(world.block_rgb(block)),
+                dimensions=block.size,
+            )
+            node.on_click(self._click_handler(block.id))
+            self.block_nodes[block.id] = node
+        self._sent_poses.clear()
+
+    def _remove_block_nodes(self) -> None:
+        for node in self.block_nodes.values():
+            node.remove()
+        self.block_nodes.clear()
+
+    def _add_robot_model(self) -> Any:
+        """The PR2's meshes as a ViserUrdf under ``/robot``, or None if there is no robot."""
+        if self.world.robot is None:
+            return None
+        from viser.extras import ViserUrdf
+
+        from sim.robot import pr2
+
+        frame = self.server.scene.add_frame("/robot", show_axes=False)
+        base_position, base_orientation = p.getBasePositionAndOrientation(
+            self.world.robot.body, physicsClientId=self.world.client
+        )
+        frame.position = base_position
+        frame.wxyz = xyzw_to_wxyz(base_orientation)
+        urdf = ViserUrdf(self.server, pr2.urdf_path(), root_node_name="/robot")
+        self._urdf_joint_names = urdf.get_actuated_joint_names()
+        return urdf
+
+    # ------------------------------------------------------------------------------ rendering
+
+    def render_frame(self) -> None:
+        """Read every pose from pybullet and push the changed ones in one atomic batch."""
+        with self.world.lock:
+            poses = self._read_block_poses()
+            joints = self._read_joint_angles()
+        with self.server.atomic():
+            for block_id, pose in poses.items():
+                node = self.block_nodes.get(block_id)
+                if node is None or not _changed(self._sent_poses.get(block_id), pose):
+                    continue
+                node.position = pose[:3]
+                node.wxyz = xyzw_to_wxyz(pose[3:])
+                self._sent_poses[block_id] = pose
+            if joints is not None and _changed(self._sent_joints, joints):
+                self.urdf.update_cfg(joints)
+                self._sent_joints = joints
+
+    def _read_block_poses(self) -> dict[str, np.ndarray]:
+        """Block id -> [x, y, z, qx, qy, qz, qw] from pybullet."""
+        out = {}
+        for block_id, body in self.world.bodies.items():
+            pose = world.block_pose(self.world.client, body)
+            out[block_id] = np.array([*pose.position, *pose.orientation])
+        return out
+
+    def _read_joint_angles(self) -> np.ndarray | None:
+        """The PR2's actuated joint angles in the URDF model's order, or None without a robot."""
+        robot = self.world.robot
+        if robot is None or self.urdf is None:
+            return None
+        return np.asarray(robot.joint_positions(list(self._urdf_joint_names)))
+
+    def _start_threads(self) -> None:
+        for target, name in ((self._physics_loop, "physics"), (self._render_loop, "render")):
+            thread = threading.Thread(target=target, name=f"deixis-viewer-{name}", daemon=True)
+            thread.start()
+            self._threads.append(thread)
+
+    def _physics_loop(self) -> None:
+        """Step pybullet in real time whenever no pipeline run owns the world."""
+        steps = 4
+        period = steps * PHYSICS_DT
+        next_tick = time.perf_counter()
+        while not self._stop.is_set():
+            if self._physics_on.is_set():
+                with self.world.lock:
+                    for _ in range(steps):
+                        p.stepSimulation(physicsClientId=self.world.client)
+            next_tick = max(next_tick + period, time.perf_counter() - period)
+            self._stop.wait(max(0.0, next_tick - time.perf_counter()))
+
+    def _render_loop(self) -> None:
+        period = 1.0 / FRAME_RATE
+        while not self._stop.wait(period):
+            self.render_frame()
+
+    # ------------------------------------------------------------------------------ GUI
+
+    def _build_gui(self) -> None:
+        gui = self.server.gui
+        with gui.add_form("Describe a block") as self.form:
+            self.description = gui.add_text(
+                "Description", "", hint="lexicon symbols separated by spaces, e.g. 'tall red'"
+            )
+            self.go_button = gui.add_button("Go", hint="identify the block and grasp it")
+            self.error = gui.add_markdown("", visible=False)
+            self.status = gui.add_markdown("**Status:** idle")
+        self.go_button.on_click(lambda _: self.form.submit())
+        self.form.on_submit(lambda _: self.submit(self.description.value))
+        with gui.add_folder("Identification"):
+            self.probabilities = gui.add_markdown(_LEGEND)
+        with gui.add_folder("Scene"):
+            self._build_scene_gui()
+        with gui.add_folder("Lexicon", expand_by_default=False):
+            gui.add_markdown(_lexicon_markdown(self.lexicon))
+        with gui.add_folder("Block"):
+            self.block_info = gui.add_markdown("Click a block to see it here.")
+
+    def _build_scene_gui(self) -> None:
+        gui = self.server.gui
+        names = [path.stem for path in paper_scene_paths()] or [NO_PAPER_SCENE]
+        self.paper_dropdown = gui.add_dropdown(
+            "Paper env.", names, disabled=names == [NO_PAPER_SCENE], hint="load a paper environment"
+        )
+        self.random_button = gui.add_button("New random scene")
+        self.reset_button = gui.add_button("Reset", hint="put the blocks and the robot back")
+        self.scene_name = gui.add_markdown(self._scene_caption())
+
+        @self.paper_dropdown.on_update
+        def _(_: Any) -> None:
+            self.request_scene(lambda: _paper_scene(self.paper_dropdown.value))
+
+        @self.random_button.on_click
+        def _(_: Any) -> None:
+            self.request_scene(random_scene)
+
+        @self.reset_button.on_click
+        def _(_: Any) -> None:
+            self.request_scene(lambda: self.world.scene)
+
+    def _scene_caption(self) -> str:
+        scene = self.world.scene
+        return f"Scene **{scene.name or 'unnamed'}**: {len(scene.blocks)} blocks"
+
+    def _click_handler(self, block_id: str) -> Callable[[Any], None]:
+        def handle(_: Any) -> None:
+            self.show_block_info(block_id)
+
+        return handle
+
+    def show_block_info(self, block_id: str) -> None:
+        """Show a clicked block in the GUI; ``on_block_click`` may supply the text (issue 6)."""
+        text = self.on_block_click(block_id) if self.on_block_click else None
+        if text is None:
+            block = self.world.scene.block(block_id)
+            size = " x ".join(f"{100 * s:.1f}" for s in block.size)
+            text = f"Block **{block_id}**: {block.color or 'rgb'}, {size} cm"
+        self.block_info.content = text
+
+    # ------------------------------------------------------------------------------ actions
+
+    def submit(self, text: str) -> bool:
+        """Parse a description and start a run on the worker; False (with a message) if refused."""
+        try:
+            symbols = self.lexicon.parse(text)
+        except DescriptionError as exc:
+            self._show_error(str(exc))
+            return False
+        if not self._busy.acquire(blocking=False):
+            self._show_error("the robot is still busy with the last description; wait for it")
+            return False
+        self._show_error(None)
+        self.runs_started += 1
+        self._set_status(f"identifying **{' '.join(symbols)}**")
+        self._submit_job(lambda: self._run_description(symbols))
+        return True
+
+    def request_scene(self, make_scene: Callable[[], Scene]) -> bool:
+        """Replace the world with ``make_scene()`` on the worker; False if a run is going on."""
+        if not self._busy.acquire(blocking=False):
+            self._show_error("wait until the current run is done before changing the scene")
+            return False
+        self._show_error(None)
+        self._set_status("loading the scene")
+        self._submit_job(lambda: self._load_scene(make_scene()))
+        return True
+
+    def _submit_job(self, job: Callable[[], None]) -> Future[None]:
+        """Run ``job`` on the worker, then release the busy lock; failures are shown in the GUI."""
+
+        def wrapped() -> None:
+            try:
+                job()
+            except Exception as exc:  # the GUI must survive any failing run and say why
+                self._set_status(f"failed: {exc}")
+                raise
+            finally:
+                self._busy.release()
+
+        return self._worker.submit(wrapped)
+
+    def _load_scene(self, scene: Scene) -> None:
+        """Build a new pybullet world for ``scene`` and swap it in with fresh nodes."""
+        new_world = build_world(scene, with_robot=self.with_robot)
+        old = self.world
+        with old.lock:
+            self.world = new_world
+        old.close()
+        self.clear_overlay()
+        with self.server.atomic():
+            self._remove_block_nodes()
+            self._add_block_nodes()
+        self._sent_joints = None
+        self.render_frame()
+        self.scene_name.content = self._scene_caption()
+        self._set_status("idle")
+
+    def _run_description(self, symbols: tuple[str, ...]) -> None:
+        """Perception, identification, grasp and motion for ``symbols`` (worker thread)."""
+        self.clear_overlay()
+        self._set_status("the identification pipeline is not available yet")
+
+    # ------------------------------------------------------------------------------ overlays
+
+    def show_probabilities(self, probabilities: dict[str, float]) -> None:
+        """Draw a distribution over the scene's blocks: a coloured plate and a label per block."""
+        ids = [b for b in probabilities if b in self.block_nodes]
+        if not ids:
+            raise ValueError(f"no probability names a block of this scene: {sorted(probabilities)}")
+        values = np.array([probabilities[b] for b in ids])
+        colors = probability_colors(values)
+        with self.world.lock:
+            poses = self._read_block_poses()
+        with self.server.atomic():
+            for block_id, value, color in zip(ids, values, colors, strict=True):
+                self._add_plate(block_id, poses[block_id], color)
+                block = self.world.scene.block(block_id)
+                self._overlay.append(self.server.scene.add_label(
+                    f"/blocks/{block_id}/probability", probability_label(block_id, value),
+                    position=(0.0, 0.0, block.size[2] / 2 + 0.02), anchor="bottom-center",
+                ))
+        self.probabilities.content = _probability_table(ids, values) + "\n\n" + _LEGEND
+
+    def _add_plate(self, block_id: str, pose: np.ndarray, color: np.ndarray) -> None:
+        """A flat box under the block, wider than its footprint, in the probability colour."""
+        block = self.world.scene.block(block_id)
+        yaw = np.arctan2(*_yaw_sin_cos(pose[3:]))
+        self._overlay.append(self.server.scene.add_box(
+            f"/identification/{block_id}", color=tuple(int(c) for c in color),
+            dimensions=(*(np.asarray(block.size[:2]) + 2 * PLATE_MARGIN), PLATE_HEIGHT),
+            position=(pose[0], pose[1], PLATE_HEIGHT / 2),
+            wxyz=(np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)), cast_shadow=False,
+        ))
+
+    def show_grasp(self, position: np.ndarray, direction: np.ndarray) -> None:
+        """Draw the grasp: two arrows closing on ``position`` along the horizontal ``direction``."""
+        self._overlay.append(self.server.scene.add_arrows(
+            "/plan/grasp", grasp_arrows(position, direction), colors=(20, 220, 255),
+            shaft_radius=0.004, head_radius=0.01, head_length=0.02,
+        ))
+
+    def show_path(self, points: np.ndarray) -> None:
+        """Draw the planned gripper path (tool point positions, shape (n, 3))."""
+        pts = np.asarray(points, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 2:
+            raise ValueError(f"a path needs at least 2 points of shape (n, 3), got {pts.shape}")
+        self._overlay.append(self.server.scene.add_spline_catmull_rom(
+            "/plan/path", pts, color=(20, 220, 255), thickness=0.006,
+        ))
+
+    def clear_overlay(self) -> None:
+        """Remove the probabilities, the grasp and the path from the view."""
+        with self.server.atomic():
+            for node in self._overlay:
+                node.remove()
+        self._overlay.clear()
+        self.probabilities.content = _LEGEND
+
+    # ------------------------------------------------------------------------------ status
+
+    def _set_status(self, text: str) -> None:
+        self.status.content = f"**Status:** {text}"
+
+    def _show_error(self, message: str | None) -> None:
+        self.error.content = f"**Refused:** {message}" if message else ""
+        self.error.visible = message is not None
+
+    @property
+    def error_message(self) -> str | None:
+        """The message currently shown under the description box, if any."""
+        return self.error.content if self.error.visible else None
+
+    @property
+    def busy(self) -> bool:
+        """Whether a run or a scene change is in progress."""
+        return self._busy.locked()
+
+    def wait_idle(self, timeout: float = 60.0) -> bool:
+        """Block until no run is in progress (for tests and scripts); False on timeout."""
+        deadline = time.monotonic() + timeout
+        while self.busy:
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.02)
+        return True
+
+    def serve_forever(self) -> None:
+        """Keep the view running until Ctrl-C, then stop it and its server."""
+        try:
+            while not self._stop.wait(1.0):
+                pass
+        finally:
+            self.close()
+            self.server.stop()
+
+    def close(self) -> None:
+        """Stop the threads and disconnect pybullet (the server is left to its owner)."""
+        self._stop.set()
+        for thread in self._threads:
+            thread.join(timeout=5.0)
+        self._worker.shutdown(wait=True, cancel_futures=True)
+        self.world.close()
+
+
+_LEGEND = (
+    "Colour under each block: plasma scale, dark = unlikely, bright yellow = the most likely "
+    "block; labels give the probability."
+)
+
+
+def _probability_table(ids: list[str], values: np.ndarray) -> str:
+    order = np.argsort(-values)
+    rows = "\n".join(f"| {ids[i]} | {values[i]:.3f} |" for i in order)
+    return "| block | P |\n|---|---|\n" + rows
+
+
+def _lexicon_markdown(lexicon: Lexicon) -> str:
+    groups: dict[str, list[str]] = {}
+    for symbol in lexicon.symbols:
+        groups.setdefault(lexicon.group(symbol), []).append(symbol)
+    return "\n".join(f"- *{group}*: {', '.join(symbols)}" for group, symbols in groups.items())
+
+
+def _paper_scene(name: str) -> Scene:
+    for path in paper_scene_paths():
+        if path.stem == name:
+            return load_scene(path)
+    raise ValueError(f"no paper environment named {name!r}")
+
+
+def _changed(sent: np.ndarray | None, current: np.ndarray) -> bool:
+    """Whether ``current`` differs from what was last sent by more than POSE_EPSILON."""
+    return sent is None or float(np.max(np.abs(sent - current))) > POSE_EPSILON
+
+
+def _rgb255(rgb: tuple[float, float, float]) -> tuple[int, int, int]:
+    r, g, b = (round(255 * c) for c in rgb)
+    return (r, g, b)
+
+
+def _yaw_sin_cos(xyzw: np.ndarray) -> tuple[float, float]:
+    """(sin, cos) of the yaw of a pybullet quaternion, for rotating the plate like the block."""
+    x, y, z, w = xyzw
+    return 2 * (w * z + x * y), 1 - 2 * (y * y + z * z)
+
+
+def start_viewer(
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    scene: Scene | None = None,
+    model_path: Path | None = None,
+    with_robot: bool = True,
+) -> DemoViewer:
+    """Start a viser server and the live view on it; returns at once (threads keep it running).
+
+    Raises OSError if ``port`` is taken (viser would silently move to the next free port).
+    """
+    server = viser.ViserServer(host=host, port=port, label="Deixis live demo", verbose=False)
+    if server.get_port() != port:
+        server.stop()
+        raise OSError(f"port {port} is already in use; stop what uses it or pick another port")
+    scene = scene or default_scene()
+    return DemoViewer(server, scene, model_path=model_path, with_robot=with_robot)
+
+
+def main(
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    scene_path: Path | None = None,
+    model_path: Path | None = None,
+) -> None:
+    """Run the live view until interrupted."""
+    scene = load_scene(scene_path) if scene_path is not None else None
+    viewer = start_viewer(host, port, scene, model_path)
+    print(f"Deixis live view on http://{host}:{port} (Ctrl-C to stop)", flush=True)
+    viewer.serve_forever()
+
+
+if __name__ == "__main__":
+    main()

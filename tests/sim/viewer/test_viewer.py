@@ -1,0 +1,157 @@
+"""The live view on a real viser server and a real pybullet world (no browser needed)."""
+
+from __future__ import annotations
+
+import socket
+from collections.abc import Iterator
+
+import numpy as np
+import pybullet as p
+import pytest
+import viser
+
+from sim.generate import random_scene
+from sim.scene import Scene, parse_scene
+from sim.viewer import DemoViewer
+from sim.viewer_draw import PROBABILITY_ANCHORS, xyzw_to_wxyz
+from sim.world import block_pose
+
+
+def free_port() -> int:
+    """A TCP port that is free on the loopback interface right now."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+SCENE = parse_scene(
+    {
+        "name": "viewer_test",
+        "blocks": [
+            {"id": "a", "color": "red", "size": [0.04, 0.04, 0.10], "position": [-0.15, 0.05]},
+            {"id": "b", "color": "blue", "size": [0.05] * 3, "position": [0.1, 0], "yaw": 30},
+            {"id": "c", "color": "green", "size": [0.10, 0.04, 0.04], "position": [0.0, 0.15]},
+        ],
+    }
+)
+
+
+@pytest.fixture(scope="module")
+def server() -> Iterator[viser.ViserServer]:
+    srv = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+    yield srv
+    srv.stop()
+
+
+def _viewer(server: viser.ViserServer, with_robot: bool) -> Iterator[DemoViewer]:
+    view = DemoViewer(server, SCENE, with_robot=with_robot, start_threads=False)
+    yield view
+    view.close()
+    server.scene.reset()
+    server.gui.reset()
+
+
+@pytest.fixture
+def viewer(server: viser.ViserServer) -> Iterator[DemoViewer]:
+    """A viewer without the PR2 (loading its meshes takes seconds)."""
+    yield from _viewer(server, with_robot=False)
+
+
+@pytest.fixture
+def robot_viewer(server: viser.ViserServer) -> Iterator[DemoViewer]:
+    """A viewer with the PR2."""
+    yield from _viewer(server, with_robot=True)
+
+
+def test_a_scene_node_per_block_posed_from_pybullet(viewer: DemoViewer) -> None:
+    assert sorted(viewer.block_nodes) == ["a", "b", "c"]
+    for block_id, node in viewer.block_nodes.items():
+        pose = block_pose(viewer.world.client, viewer.world.bodies[block_id])
+        np.testing.assert_allclose(node.position, pose.position, atol=1e-4)
+        np.testing.assert_allclose(node.wxyz, xyzw_to_wxyz(pose.orientation), atol=1e-4)
+        assert tuple(node.dimensions) == pytest.approx(SCENE.block(block_id).size)
+
+
+def test_render_frame_follows_a_block_moved_in_physics(viewer: DemoViewer) -> None:
+    body = viewer.world.bodies["c"]
+    p.resetBasePositionAndOrientation(
+        body, (0.2, -0.1, 0.3), p.getQuaternionFromEuler((0.3, 0.0, 1.0)),
+        physicsClientId=viewer.world.client,
+    )
+    viewer.render_frame()
+    node = viewer.block_nodes["c"]
+    np.testing.assert_allclose(node.position, (0.2, -0.1, 0.3), atol=1e-9)
+    expected = xyzw_to_wxyz(p.getQuaternionFromEuler((0.3, 0.0, 1.0)))
+    np.testing.assert_allclose(node.wxyz, expected, atol=1e-9)
+
+
+def test_the_robot_is_drawn_with_its_pybullet_joint_angles(robot_viewer: DemoViewer) -> None:
+    viewer = robot_viewer
+    assert viewer.urdf is not None, "the PR2 model should load from sim.robot.pr2"
+    robot = viewer.world.robot
+    names = list(viewer.urdf.get_actuated_joint_names())
+    angles = robot.joint_positions(names)
+    np.testing.assert_allclose(viewer._sent_joints, angles, atol=1e-9)
+    assert abs(angles[names.index("torso_lift_joint")]) > 0.1  # the initial pose, not all zeros
+    for _ in range(240):  # one simulated second of idle physics
+        p.stepSimulation(physicsClientId=viewer.world.client)
+    viewer.render_frame()
+    torso = names.index("torso_lift_joint")
+    # The heavy torso holds; the tucked upper arms may be pushed a little by the table edge.
+    assert abs(viewer._sent_joints[torso] - angles[torso]) < 2e-3
+    np.testing.assert_allclose(viewer._sent_joints, angles, atol=0.2)
+
+
+def test_unknown_word_sets_an_error_and_starts_nothing(viewer: DemoViewer) -> None:
+    status = viewer.status.content
+    assert viewer.submit("tall purple") is False
+    assert viewer.error_message is not None and "'purple'" in viewer.error_message
+    assert "lexicon" in viewer.error_message
+    assert viewer.runs_started == 0 and not viewer.busy
+    assert viewer.status.content == status
+    assert viewer.submit("   ") is False
+    assert "empty" in (viewer.error_message or "")
+
+
+def test_a_valid_description_clears_the_error_and_starts_one_run(viewer: DemoViewer) -> None:
+    viewer.submit("tall purple")
+    assert viewer.submit("Tall  RED") is True
+    assert viewer.error_message is None
+    assert viewer.runs_started == 1
+    assert viewer.wait_idle(timeout=120)
+
+
+def test_probabilities_are_drawn_on_the_blocks(viewer: DemoViewer) -> None:
+    viewer.show_probabilities({"a": 0.7, "b": 0.2, "c": 0.1})
+    overlay = viewer._overlay
+    plates = {n.name.split("/")[2]: n for n in overlay if n.name.startswith("/identification/")}
+    labels = {n.name.split("/")[2]: n for n in overlay if n.name.endswith("/probability")}
+    assert sorted(plates) == sorted(labels) == ["a", "b", "c"]
+    assert tuple(plates["a"].color) == tuple(PROBABILITY_ANCHORS[-1].astype(int))
+    assert labels["a"].text == "a 70%" and labels["c"].text == "c 10%"
+    assert "| a | 0.700 |" in viewer.probabilities.content
+    viewer.clear_overlay()
+    assert viewer._overlay == [] and "| a |" not in viewer.probabilities.content
+
+
+def test_probabilities_for_unknown_blocks_are_refused(viewer: DemoViewer) -> None:
+    with pytest.raises(ValueError, match="no probability names a block"):
+        viewer.show_probabilities({"zz": 1.0})
+
+
+def test_a_new_scene_replaces_the_nodes_and_the_world(viewer: DemoViewer) -> None:
+    new_scene: Scene = random_scene(np.random.default_rng(5), 4)
+    old_client = viewer.world.client
+    assert viewer.request_scene(lambda: new_scene) is True
+    assert viewer.wait_idle(timeout=120)
+    assert sorted(viewer.block_nodes) == sorted(new_scene.block_ids)
+    assert viewer.world.client != old_client and viewer.world.scene is new_scene
+    assert "4 blocks" in viewer.scene_name.content
+
+
+def test_clicking_a_block_uses_the_hook(viewer: DemoViewer) -> None:
+    viewer.show_block_info("a")
+    assert "Block **a**" in viewer.block_info.content and "red" in viewer.block_info.content
+    viewer.on_block_click = lambda block_id: f"the {block_id} one"
+    viewer.show_block_info("b")
+    assert viewer.block_info.content == "the b one"
