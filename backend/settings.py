@@ -24,6 +24,33 @@ class Settings(BaseSettings):
     host: str = Field("127.0.0.1", description="address the game's web server binds")
     port: int = Field(8000, ge=1, le=65535, description="port of the game's web server")
     demo_port: int = Field(8080, ge=1, le=65535, description="port of the live 3D demo (viser)")
+    seed_source: str = Field(
+        "auto",
+        description="seed data on first start: 'sim' (the 22 paper environments), 'fixture' "
+        "(a small generated set, for tests), 'auto' (sim if available, else fixture), 'none'",
+    )
+    max_body_bytes: int = Field(
+        8 * 1024 * 1024, ge=1024, description="largest request body accepted (413 above)"
+    )
+    max_image_pixels: int = Field(
+        4096 * 4096, ge=1, description="largest decoded image (width x height) /identify accepts"
+    )
+    submit_rate_per_minute: int = Field(
+        120, ge=1, description="selection submits per minute allowed per client (429 above)"
+    )
+    selections_per_task: int = Field(
+        10, ge=1, description="human answers a task needs before disagreement decides the order"
+    )
+    gold_share: float = Field(
+        0.1, ge=0.0, le=1.0, description="share of served tasks that are gold"
+    )
+    player_goal: int = Field(30, ge=1, description="tasks per player shown by the progress bar")
+    auto_retrain_every: int = Field(
+        0, ge=0, description="retrain after this many new human selections (0: never automatically)"
+    )
+    cors_origins: list[str] = Field(
+        default_factory=list, description="origins allowed by CORS (none: closed, the default)"
+    )
 
     @property
     def resolved_database_url(self) -> str:

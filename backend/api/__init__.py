@@ -1,0 +1,1 @@
+"""The FastAPI backend of the annotation game and the REST ``/identify`` endpoint."""

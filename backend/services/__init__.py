@@ -1,0 +1,1 @@
+"""Backend services: catalogue cache, model registry, retraining, task assignment, seeding."""

@@ -1,0 +1,114 @@
+"""The app factory: ``create_app(settings)`` wires services, routers, limits and error format."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI, Request, status
+from fastapi.exceptions import RequestValidationError
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.responses import JSONResponse
+from fastapi.staticfiles import StaticFiles
+from starlette.concurrency import run_in_threadpool
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from backend.api import errors
+from backend.api.limits import BodySizeLimit, RateLimiter
+from backend.api.routes import (
+    admin,
+    environments,
+    health,
+    identify,
+    lexicon,
+    pages,
+    players,
+    selections,
+    tasks,
+)
+from backend.api.routes.pages import FRONTEND_DIR
+from backend.services.bootstrap import Services, start_services
+from backend.settings import Settings, get_settings
+
+log = logging.getLogger(__name__)
+#: How often each process checks the store for a model version another process activated.
+MODEL_POLL_SECONDS = 5.0
+PLAYERS_PER_MINUTE_PER_CLIENT = 30
+ROUTERS = (health, lexicon, players, tasks, selections, environments, identify, admin, pages)
+
+
+def _validation_message(exc: RequestValidationError) -> str:
+    problems = []
+    for error in exc.errors()[:5]:
+        where = ".".join(str(p) for p in error.get("loc", ()) if p != "body") or "body"
+        message = str(error.get("msg", "invalid")).removeprefix("Value error, ")
+        problems.append(f"{where}: {message}")
+    return errors.VALIDATION.format(problems="; ".join(problems))
+
+
+async def _on_validation_error(_request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, RequestValidationError)
+    return JSONResponse({"detail": _validation_message(exc)}, status_code=422)
+
+
+async def _on_http_error(_request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, StarletteHTTPException)
+    detail = exc.detail
+    if exc.status_code == status.HTTP_404_NOT_FOUND and detail == "Not Found":
+        detail = errors.NOT_FOUND
+    elif exc.status_code == status.HTTP_405_METHOD_NOT_ALLOWED:
+        detail = errors.METHOD_NOT_ALLOWED
+    return JSONResponse({"detail": str(detail)}, status_code=exc.status_code, headers=exc.headers)
+
+
+async def _poll_active_model(services: Services) -> None:
+    while True:
+        await asyncio.sleep(MODEL_POLL_SECONDS)
+        try:
+            await run_in_threadpool(services.registry.load_active, services.factory)
+        except Exception:  # a transient database error must not stop the polling
+            log.exception("checking for a new model version failed")
+
+
+def create_app(settings: Settings | None = None, services: Services | None = None) -> FastAPI:
+    """The FastAPI app; start-up migrates, seeds on first start and loads the model."""
+    settings = settings or get_settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        app.state.services = services or await run_in_threadpool(start_services, settings)
+        poller = asyncio.create_task(_poll_active_model(app.state.services))
+        try:
+            yield
+        finally:
+            poller.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await poller
+            if services is None:
+                app.state.services.close()
+
+    app = FastAPI(
+        title="Deixis",
+        summary="Identify objects from symbolic descriptions; the annotation game's backend.",
+        version="0.1.0",
+        lifespan=lifespan,
+    )
+    app.state.submit_limiter = RateLimiter(settings.submit_rate_per_minute)
+    app.state.player_limiter = RateLimiter(PLAYERS_PER_MINUTE_PER_CLIENT)
+    app.add_exception_handler(RequestValidationError, _on_validation_error)
+    app.add_exception_handler(StarletteHTTPException, _on_http_error)
+    for module in ROUTERS:
+        app.include_router(module.router)
+    app.mount("/static", StaticFiles(directory=FRONTEND_DIR, check_dir=False), name="static")
+    if settings.cors_origins:
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=settings.cors_origins,
+            allow_methods=["GET", "POST"],
+            allow_headers=["Content-Type", "X-Player-Token", "Authorization"],
+        )
+    app.add_middleware(BodySizeLimit, limit=settings.max_body_bytes)
+    return app

@@ -1,0 +1,79 @@
+"""``POST /identify``: P(o | D; E) for a stored environment, a scene, or an image.
+
+The stored-environment path is ``async`` and touches only memory (catalogue + model registry);
+scenes and images are rendered or segmented in the thread pool.
+"""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, HTTPException, Request, status
+from fastapi.responses import JSONResponse
+from starlette.concurrency import run_in_threadpool
+
+from backend.api import errors
+from backend.api.schemas import IdentifiedObject, IdentifyRequest, IdentifyResponse
+from backend.identification.environment import Environment, InvalidEnvironmentError
+from backend.identification.lexicon import DescriptionError, UnknownSymbolError
+from backend.services.bootstrap import Services
+from backend.services.identify import (
+    IdentifyError,
+    environment_from_image,
+    environment_from_scene,
+    score_objects,
+)
+
+router = APIRouter(tags=["identify"])
+
+
+def _unprocessable(detail: str, **extra: object) -> JSONResponse:
+    return JSONResponse({"detail": detail, **extra}, status_code=422)
+
+
+async def _environment(services: Services, body: IdentifyRequest) -> Environment:
+    if body.environment_id is not None:
+        info = services.catalog.environments.get(body.environment_id)
+        if info is None:
+            raise IdentifyError(errors.ENVIRONMENT_NOT_FOUND.format(id=body.environment_id))
+        return info.environment
+    if body.scene is not None:
+        return await run_in_threadpool(environment_from_scene, body.scene)
+    assert body.image is not None  # the schema requires exactly one source
+    return await run_in_threadpool(
+        environment_from_image,
+        body.image,
+        body.labels,
+        body.depth,
+        services.settings.max_image_pixels,
+    )
+
+
+@router.post(
+    "/identify",
+    response_model=IdentifyResponse,
+    responses={422: {"description": "unknown symbol, unknown environment, unusable image"}},
+)
+async def identify(body: IdentifyRequest, request: Request) -> IdentifyResponse | JSONResponse:
+    """Every object's probability of being the one the description means."""
+    services: Services = request.app.state.services
+    served = services.registry.current  # read once: a swap mid-request cannot mix models
+    if served is None:
+        raise HTTPException(status.HTTP_409_CONFLICT, errors.NO_MODEL)
+    lexicon = served.model.lexicon_
+    try:
+        symbols = lexicon.parse(body.description)
+    except UnknownSymbolError as exc:
+        return _unprocessable(str(exc), lexicon=list(lexicon.symbols))
+    except DescriptionError as exc:
+        return _unprocessable(str(exc), lexicon=list(lexicon.symbols))
+    try:
+        env = await _environment(services, body)
+        objects = score_objects(served, env, symbols)
+    except (IdentifyError, InvalidEnvironmentError) as exc:
+        return _unprocessable(str(exc))
+    return IdentifyResponse(
+        objects=[
+            IdentifiedObject(id=o.id, probability=o.probability, contributions=o.contributions)
+            for o in objects
+        ],
+        model_version=served.version,
+    )

@@ -1,0 +1,97 @@
+"""``POST /api/selections``: store an answer exactly once (the client_id decides)."""
+
+from __future__ import annotations
+
+import numpy as np
+from fastapi import APIRouter, HTTPException, Request, Response, status
+
+from annotation_db.queries import NewSelection, append_selection, player_done_count
+from backend.api import errors
+from backend.api.deps import PlayerDep, ServicesDep, SessionDep
+from backend.api.routes.tasks import progress
+from backend.api.schemas import ModelGuess, SelectionCreate, SelectionOut
+from backend.services.agreement import jaccard
+from backend.services.bootstrap import Services
+from backend.services.catalog import TaskInfo
+
+router = APIRouter(prefix="/api", tags=["selections"])
+
+
+def _model_guess(services: Services, task: TaskInfo) -> ModelGuess | None:
+    served = services.registry.current
+    if served is None:
+        return None
+    env = services.catalog.environments[task.environment_id].environment
+    p = served.model.predict_proba(env, task.symbols)
+    return ModelGuess(
+        object_id=env.object_ids[int(np.argmax(p))],
+        probabilities={oid: float(v) for oid, v in zip(env.object_ids, p, strict=True)},
+    )
+
+
+def _check_objects(services: Services, task: TaskInfo, selected: list[str]) -> None:
+    objects = services.catalog.environments[task.environment_id].object_ids
+    unknown = sorted(set(selected) - set(objects))
+    if unknown:
+        raise HTTPException(
+            status.HTTP_422_UNPROCESSABLE_ENTITY,
+            errors.UNKNOWN_OBJECTS.format(
+                unknown=", ".join(unknown),
+                environment=task.environment_id,
+                objects=", ".join(objects),
+            ),
+        )
+
+
+def _rate_limit(request: Request, player_id: str) -> None:
+    wait = request.app.state.submit_limiter.retry_after(player_id)
+    if wait:
+        raise HTTPException(
+            status.HTTP_429_TOO_MANY_REQUESTS,
+            errors.RATE_LIMITED.format(seconds=wait),
+            headers={"Retry-After": str(wait)},
+        )
+
+
+@router.post(
+    "/selections",
+    response_model=SelectionOut,
+    status_code=status.HTTP_201_CREATED,
+    responses={200: {"model": SelectionOut, "description": "a repeat of a stored client_id"}},
+)
+def submit_selection(
+    body: SelectionCreate,
+    request: Request,
+    response: Response,
+    services: ServicesDep,
+    session: SessionDep,
+    player: PlayerDep,
+) -> SelectionOut:
+    """Append the player's answer; a repeated client_id returns the first one (200)."""
+    task = services.catalog.tasks.get(body.task_id)
+    if task is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, errors.TASK_NOT_FOUND)
+    _check_objects(services, task, body.selected)
+    _rate_limit(request, player.id)
+    selected = tuple(dict.fromkeys(body.selected))  # drop repeats, keep click order
+    gold = None
+    if task.is_gold and task.gold_answer and body.outcome == "selected":
+        gold = jaccard(frozenset(selected), frozenset(task.gold_answer))
+    row, duplicate = append_selection(
+        services.factory,
+        NewSelection(player.id, task.id, body.outcome, selected, body.client_id, False, gold),
+    )
+    if duplicate and row.player_id != player.id:
+        raise HTTPException(status.HTTP_409_CONFLICT, errors.CLIENT_ID_CONFLICT)
+    if duplicate:
+        response.status_code = status.HTTP_200_OK
+        task = services.catalog.tasks[row.task_id]
+    elif body.outcome != "skip":
+        services.retrainer.selection_added()
+    done = player_done_count(session, player.id)
+    return SelectionOut(
+        selection_id=row.id,
+        duplicate=duplicate,
+        model_guess=_model_guess(services, task),
+        progress=progress(done, len(services.catalog.tasks), services.settings.player_goal),
+    )

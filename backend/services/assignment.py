@@ -1,0 +1,101 @@
+"""Task assignment: which task a player sees next.
+
+1. Never a task the player has answered (selected, none or skip) before.
+2. With probability ``gold_share``, a gold task (one with an unambiguous answer), if any is left.
+3. Otherwise the tasks with the fewest human answers, until each has ``selections_per_task``.
+4. Then the tasks where the current model and the players disagree most:
+   KL(mean human target || model prediction).
+Ties are broken by a per-player random order (a hash of player and task), so players see
+tasks in different orders, reproducibly.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import random
+import threading
+from collections import defaultdict
+
+import numpy as np
+from sqlalchemy.orm import Session, sessionmaker
+
+from annotation_db.queries import current_selections, human_counts_per_task, player_task_ids
+from backend.identification.dataset import target_distribution
+from backend.services.catalog import Catalog, TaskInfo
+from backend.services.registry import ModelRegistry
+
+
+def player_order(player_id: str, task_id: int) -> int:
+    """The task's place in the player's own random order."""
+    digest = hashlib.sha256(f"{player_id}:{task_id}".encode()).digest()
+    return int.from_bytes(digest[:8], "big")
+
+
+class DisagreementCache:
+    """KL(mean human target || model) per task, recomputed when the model or the data change."""
+
+    def __init__(self) -> None:
+        self._key: tuple[str | None, int] | None = None
+        self._scores: dict[int, float] = {}
+        self._lock = threading.Lock()
+
+    def scores(
+        self, session: Session, catalog: Catalog, registry: ModelRegistry, n_human: int
+    ) -> dict[int, float]:
+        """Disagreement per task that has human answers."""
+        served = registry.current
+        key = (served.version if served else None, n_human)
+        with self._lock:
+            if key != self._key:
+                self._scores = _disagreements(session, catalog, registry)
+                self._key = key
+            return self._scores
+
+
+def _disagreements(session: Session, catalog: Catalog, registry: ModelRegistry) -> dict[int, float]:
+    served = registry.current
+    if served is None:
+        return {}
+    targets: dict[int, list[np.ndarray]] = defaultdict(list)
+    for s in current_selections(session, synthetic=False):
+        task = catalog.tasks.get(s.task_id)
+        if task is not None:
+            env = catalog.environments[task.environment_id].environment
+            targets[s.task_id].append(target_distribution(env.object_ids, s.selected))
+    scores = {}
+    for task_id, ts in targets.items():
+        task = catalog.tasks[task_id]
+        env = catalog.environments[task.environment_id].environment
+        p = np.mean(ts, axis=0)
+        q = np.clip(served.model.predict_proba(env, task.symbols), 1e-12, None)
+        scores[task_id] = float(np.sum(p * np.log(p / q)))
+    return scores
+
+
+def next_task(
+    factory: sessionmaker[Session],
+    catalog: Catalog,
+    registry: ModelRegistry,
+    disagreement: DisagreementCache,
+    player_id: str,
+    selections_per_task: int,
+    gold_share: float,
+) -> tuple[TaskInfo | None, int]:
+    """The next task for ``player_id`` (None when every task is answered) and how many are done."""
+    with factory() as session:
+        answered = player_task_ids(session, player_id)
+        candidates = [t for t in catalog.tasks.values() if t.id not in answered]
+        if not candidates:
+            return None, len(answered)
+        rng = random.Random(f"{player_id}:{len(answered)}")
+        gold = [t for t in candidates if t.is_gold]
+        if gold and rng.random() < gold_share:
+            return min(gold, key=lambda t: player_order(player_id, t.id)), len(answered)
+        counts = human_counts_per_task(session)
+        needy = [t for t in candidates if counts.get(t.id, 0) < selections_per_task]
+        if needy:
+            best = min(needy, key=lambda t: (counts.get(t.id, 0), player_order(player_id, t.id)))
+            return best, len(answered)
+        scores = disagreement.scores(session, catalog, registry, sum(counts.values()))
+    best = max(candidates, key=lambda t: (scores.get(t.id, 0.0), -player_order(player_id, t.id)))
+    return best, len(answered)

@@ -1,0 +1,85 @@
+"""Admin statistics: counts, per-player gold accuracy, agreement, the model's Table I."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from typing import Any
+
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from annotation_db.models import Player
+from annotation_db.queries import (
+    active_model_version,
+    current_selections,
+    description_counts,
+    gold_accuracy_per_player,
+)
+from backend.services.agreement import Answer, krippendorff_alpha, mean_pairwise_jaccard
+
+
+def _agreement(session: Session, synthetic: bool) -> dict[str, Any]:
+    units: dict[int, list[Answer]] = defaultdict(list)
+    for s in current_selections(session, synthetic=synthetic):
+        units[s.task_id].append(frozenset(s.selected))
+    alpha = krippendorff_alpha(units)
+    per_unit: dict[Any, float | None] = alpha["per_unit"]  # type: ignore[assignment]
+    jaccards = {u: mean_pairwise_jaccard(a) for u, a in units.items()}
+    known = [j for j in jaccards.values() if j is not None]
+    return {
+        "alpha": alpha["overall"],
+        "jaccard": sum(known) / len(known) if known else None,
+        "per_task": {
+            u: {"n": len(units[u]), "alpha": per_unit.get(u), "jaccard": jaccards[u]} for u in units
+        },
+    }
+
+
+def _per_environment(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    totals: dict[str, dict[str, Any]] = {}
+    for row in rows:
+        env = totals.setdefault(
+            row["environment_id"],
+            {"environment_id": row["environment_id"], "tasks": 0, "human": 0, "synthetic": 0},
+        )
+        env["tasks"] += 1
+        env["human"] += row["human"]
+        env["synthetic"] += row["synthetic"]
+    return [totals[k] for k in sorted(totals)]
+
+
+def admin_stats(session: Session) -> dict[str, Any]:
+    """Everything the admin page shows (agreement over human answers, and over the seed)."""
+    rows = description_counts(session)
+    human = _agreement(session, synthetic=False)
+    synthetic = _agreement(session, synthetic=True)
+    for row in rows:
+        h = human["per_task"].get(row["task_id"], {})
+        s = synthetic["per_task"].get(row["task_id"], {})
+        row.update(
+            alpha=h.get("alpha"),
+            jaccard=h.get("jaccard"),
+            synthetic_alpha=s.get("alpha"),
+            synthetic_jaccard=s.get("jaccard"),
+        )
+    n_players = session.scalar(
+        select(func.count()).select_from(Player).where(Player.synthetic.is_(False))
+    )
+    model = active_model_version(session)
+    metrics = model.metrics if model is not None else {}
+    return {
+        "totals": {
+            "selections": sum(r["human"] for r in rows),
+            "synthetic_selections": sum(r["synthetic"] for r in rows),
+            "skips": sum(r["skips"] for r in rows),
+            "players": int(n_players or 0),
+            "tasks": len(rows),
+        },
+        "agreement": {"alpha": human["alpha"], "jaccard": human["jaccard"]},
+        "synthetic_agreement": {"alpha": synthetic["alpha"], "jaccard": synthetic["jaccard"]},
+        "environments": _per_environment(rows),
+        "descriptions": rows,
+        "players": gold_accuracy_per_player(session),
+        "model_version": model.version if model is not None else None,
+        "cross_validation": metrics.get("cross_validation"),
+    }

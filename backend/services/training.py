@@ -1,0 +1,210 @@
+"""Retraining: store data -> ``IdentificationModel().fit`` -> cross-validation -> swap.
+
+Jobs run one at a time on a background thread; their progress is a row in ``retrain_jobs``. A
+failed job leaves the previous model active and serving.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+from collections.abc import Callable
+from typing import Any
+
+from sqlalchemy import select, update
+from sqlalchemy.orm import Session, sessionmaker
+
+from annotation_db.models import ModelVersion, RetrainJob
+from annotation_db.queries import activate_model_version, update_job
+from annotation_db.session import transaction
+from annotation_db.training import TrainingSnapshot, training_snapshot
+from backend.identification.dataset import Dataset
+from backend.identification.evaluation import table_one
+from backend.identification.model import IdentificationModel
+from backend.services.registry import ModelRegistry, ServedModel
+
+log = logging.getLogger(__name__)
+Progress = Callable[[float, str], None]
+INTERRUPTED = "interrupted by a server restart; start a new retrain"
+
+
+def cross_validation_metrics(dataset: Dataset) -> dict[str, Any]:
+    """Leave-one-environment-out and leave-one-category-out results in the Table I layout."""
+    try:
+        table = table_one(dataset)
+    except ValueError as exc:  # e.g. a single environment: nothing to hold out
+        return {"cross_validation": None, "cross_validation_error": str(exc)}
+    table.pop("protocols", None)  # the full per-protocol copies would double the row size
+    average = table.get("average", {})
+    return {
+        "t_lklh": average.get("t_lklh"),
+        "kl": average.get("kl"),
+        "top1": average.get("top1"),
+        "cross_validation": table,
+    }
+
+
+def _no_progress(_fraction: float, _message: str) -> None:
+    pass
+
+
+def train_and_store(
+    factory: sessionmaker[Session],
+    include_synthetic: bool,
+    progress: Progress = _no_progress,
+) -> ServedModel:
+    """Train on the store's data, store the new version as the only active one, return it."""
+    progress(0.05, "reading the training data")
+    with factory() as session:
+        snapshot = training_snapshot(session, include_synthetic)
+    if len(snapshot.dataset) == 0:
+        raise ValueError(
+            "no identifications to train on: collect human selections or include the synthetic seed"
+        )
+    progress(0.2, f"fitting on {len(snapshot.dataset)} identifications")
+    model = IdentificationModel().fit(snapshot.dataset)
+    progress(0.5, "cross-validating")
+    metrics = {
+        "training_loss": float(model.training_loss_),
+        "converged": bool(model.converged_),
+        "fit_seconds": float(model.fit_seconds_),
+        **cross_validation_metrics(snapshot.dataset),
+    }
+    progress(0.9, "storing the new version")
+    return _store_version(factory, model, snapshot, include_synthetic, metrics)
+
+
+def _store_version(
+    factory: sessionmaker[Session],
+    model: IdentificationModel,
+    snapshot: TrainingSnapshot,
+    include_synthetic: bool,
+    metrics: dict[str, Any],
+) -> ServedModel:
+    with transaction(factory) as session:
+        row = ModelVersion(
+            version=f"pending-{model.version_}",
+            parameters=model.to_dict(),
+            training_hash=snapshot.sha256,
+            training_selection_ids=list(snapshot.selection_ids),
+            n_identifications=len(snapshot.dataset),
+            include_synthetic=include_synthetic,
+            metrics=metrics,
+            active=False,
+        )
+        session.add(row)
+        session.flush()
+        # The row id makes every training run a distinct version, even on identical data.
+        row.version = f"v{row.id}-{model.version_[:8]}"
+        session.flush()
+        activate_model_version(session, row.id)
+        return ServedModel(row.version, model)
+
+
+class Retrainer:
+    """Queues retrain jobs and runs them, one at a time, on a daemon thread."""
+
+    def __init__(
+        self, factory: sessionmaker[Session], registry: ModelRegistry, auto_every: int = 0
+    ) -> None:
+        self._factory = factory
+        self._registry = registry
+        self._auto_every = auto_every
+        self._queue: queue.Queue[int] = queue.Queue()
+        self._lock = threading.Lock()
+        self._worker: threading.Thread | None = None
+        self._new_selections = 0
+
+    def fail_interrupted_jobs(self) -> int:
+        """Mark jobs a crashed or stopped server left queued or running as failed."""
+        with transaction(self._factory) as session:
+            result = session.execute(
+                update(RetrainJob)
+                .where(RetrainJob.state.in_(("queued", "running")))
+                .values(state="failed", message=INTERRUPTED)
+            )
+            return int(result.rowcount or 0)  # type: ignore[attr-defined]
+
+    def submit(self, include_synthetic: bool) -> int:
+        """Queue a retrain; returns its job id at once."""
+        with transaction(self._factory) as session:
+            job = RetrainJob(state="queued", include_synthetic=include_synthetic, message="queued")
+            session.add(job)
+            session.flush()
+            job_id = job.id
+        self._queue.put(job_id)
+        self._ensure_worker()
+        return job_id
+
+    def job(self, job_id: int) -> RetrainJob | None:
+        """The job row, if it exists."""
+        with self._factory() as session:
+            return session.scalar(select(RetrainJob).where(RetrainJob.id == job_id))
+
+    def selection_added(self) -> int | None:
+        """Count a new human selection; queues a retrain every ``auto_every`` of them."""
+        if self._auto_every <= 0:
+            return None
+        with self._lock:
+            self._new_selections += 1
+            due = self._new_selections >= self._auto_every
+            if due:
+                self._new_selections = 0
+        return self.submit(include_synthetic=True) if due else None
+
+    def wait_idle(self, timeout: float = 60.0) -> bool:
+        """Block until every queued job has finished (for tests and shutdown)."""
+        done = threading.Event()
+
+        def waiter() -> None:
+            self._queue.join()
+            done.set()
+
+        threading.Thread(target=waiter, daemon=True).start()
+        return done.wait(timeout)
+
+    def _ensure_worker(self) -> None:
+        with self._lock:
+            if self._worker is None or not self._worker.is_alive():
+                self._worker = threading.Thread(target=self._work, name="retrainer", daemon=True)
+                self._worker.start()
+
+    def _work(self) -> None:
+        while True:
+            job_id = self._queue.get()
+            try:
+                self._run(job_id)
+            finally:
+                self._queue.task_done()
+
+    def _progress(self, job_id: int) -> Progress:
+        def report(fraction: float, message: str) -> None:
+            with transaction(self._factory) as session:
+                update_job(session, job_id, progress=fraction, message=message)
+
+        return report
+
+    def _run(self, job_id: int) -> None:
+        job = self.job(job_id)
+        if job is None:
+            return
+        with transaction(self._factory) as session:
+            update_job(session, job_id, state="running", progress=0.0, message="starting")
+        try:
+            served = train_and_store(self._factory, job.include_synthetic, self._progress(job_id))
+        except Exception as exc:  # a failed retrain must never take the server down
+            log.exception("retrain job %s failed", job_id)
+            with transaction(self._factory) as session:
+                update_job(session, job_id, state="failed", message=f"retraining failed: {exc}")
+            return
+        self._registry.swap(served)
+        with transaction(self._factory) as session:
+            update_job(
+                session,
+                job_id,
+                state="done",
+                progress=1.0,
+                message=f"model {served.version} is active",
+                model_version=served.version,
+            )
