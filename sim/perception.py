@@ -1,0 +1,388 @@
+"""Object extraction from one RGB-D frame, like the Object Recognition Kitchen's tabletop pipeline.
+
+depth -> point cloud -> table plane (RANSAC on a subsampled cloud) -> points above the plane and
+over the table top -> clusters (connected components of neighbouring pixels whose 3D points are
+close) -> each cluster's convex hull in the image as its mask -> 2D and 3D features.
+
+Ground truth is never read here: this module does not touch ``Frame.segmentation``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from backend.identification.environment import RAW_2D_FEATURES, RAW_3D_FEATURES, Environment
+from backend.identification.features import raw_features_2d
+from sim.camera import Frame
+
+
+@dataclass(frozen=True)
+class ExtractionParams:
+    """Tuning of :func:`extract_objects` (metres unless noted)."""
+
+    ransac_stride: int = 10  # subsample every n-th pixel along both axes for the plane fit
+    ransac_iterations: int = 96
+    plane_threshold: float = 0.006  # inlier distance to a candidate plane
+    min_plane_fraction: float = 0.1  # a support plane holds at least this share of the subsample
+    outline_tolerance: float = 0.005  # the table top's outline is simplified to this precision
+    height_margin: float = 0.004  # object points lie at least this far above the table plane
+    max_height: float = 0.5  # ... and at most this far (ignores things hanging over the table)
+    region_margin: float = 0.01  # object points lie this far inside the table top's outline
+    neighbour_distance: float = 0.008  # neighbouring pixels closer than this in 3D are connected
+    min_cluster_pixels: int = 40  # smaller clusters are fragments or noise
+    attach_distance: float = 0.02  # a fragment joins a large cluster it touches this close
+    extrude_to_table: bool = True  # add each cluster's footprint on the plane to its hull
+    seed: int = 0  # RANSAC's random stream
+
+
+DEFAULT_PARAMS = ExtractionParams()
+
+
+@dataclass(frozen=True)
+class TablePlane:
+    """The support plane in camera coordinates: normal . X + offset = 0, normal to the camera."""
+
+    normal: np.ndarray  # (3,) unit
+    offset: float  # distance from the camera centre to the plane
+    outline: (
+        np.ndarray
+    )  # (K, 2) convex outline of the inliers in the plane basis, counter-clockwise
+    basis: np.ndarray  # (2, 3) orthonormal in-plane axes
+
+    def heights(self, points: np.ndarray) -> np.ndarray:
+        """Signed distance of camera-frame points above the plane, shape (N,)."""
+        return _transform(points, self.normal) + self.offset
+
+    def inside_outline(self, points: np.ndarray, margin: float) -> np.ndarray:
+        """Whether camera-frame points lie over the outline shrunk by ``margin``, (N,) bool."""
+        flat = _transform(points, self.basis.T)
+        start = self.outline
+        edge = np.roll(self.outline, -1, axis=0) - start
+        inward = np.column_stack([-edge[:, 1], edge[:, 0]])
+        inward /= np.linalg.norm(inward, axis=1, keepdims=True)
+        # Signed distance to every edge line, positive inside: (N, K), without BLAS.
+        limit = np.sum(start * inward, axis=1) + margin
+        signed = flat[:, 0, None] * inward[:, 0] + flat[:, 1, None] * inward[:, 1]
+        return np.all(signed >= limit, axis=1)
+
+
+@dataclass
+class ExtractedObject:
+    """One object found in a frame."""
+
+    mask: np.ndarray  # (H, W) bool: convex hull of the projected cluster
+    points: np.ndarray  # (N, 3) world-frame points of the cluster's pixels
+    features_3d: np.ndarray  # (len(RAW_3D_FEATURES),)
+    pixels: np.ndarray = field(repr=False)  # (N, 2) the cluster's pixels as (column, row)
+
+    @property
+    def centroid(self) -> np.ndarray:
+        """The object's centre in the world frame (footprint centre at half its height)."""
+        names = RAW_3D_FEATURES
+        return self.features_3d[[names.index(f"centroid_{a}") for a in "xyz"]]
+
+
+def _transform(points: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """``points @ matrix`` for (N, 3) points, by broadcasting instead of BLAS.
+
+    OpenBLAS wakes its thread pool for these tall, thin products, which costs milliseconds on a
+    busy machine; three fused passes over the points take microseconds.
+    """
+    m = np.asarray(matrix, dtype=points.dtype)
+    if m.ndim == 1:
+        return points[:, 0] * m[0] + points[:, 1] * m[1] + points[:, 2] * m[2]
+    return points[:, 0, None] * m[0] + points[:, 1, None] * m[1] + points[:, 2, None] * m[2]
+
+
+class PerceptionError(ValueError):
+    """A frame cannot be processed (wrong shapes or types)."""
+
+
+def _camera_rays(frame: Frame, us: np.ndarray, vs: np.ndarray) -> np.ndarray:
+    f, cam = frame.camera.focal_px, frame.camera
+    return np.column_stack(
+        [(us + 0.5 - cam.width / 2) / f, (vs + 0.5 - cam.height / 2) / f, np.ones(us.shape)]
+    )
+
+
+def _ransac_plane(
+    points: np.ndarray, rng: np.random.Generator, params: ExtractionParams
+) -> tuple[np.ndarray, float, np.ndarray] | None:
+    """The supported plane nearest the camera (normal, offset, inliers) by one vectorised RANSAC.
+
+    Every hypothesis (a plane through three random points) is scored at once; of those holding at
+    least ``min_plane_fraction`` of the points, the one nearest the camera centre wins (the table,
+    not the floor), refined by least squares on its inliers.
+    """
+    if points.shape[0] < 3:
+        return None
+    samples = points[rng.integers(points.shape[0], size=(params.ransac_iterations, 3))]
+    normals = np.cross(samples[:, 1] - samples[:, 0], samples[:, 2] - samples[:, 0])
+    lengths = np.linalg.norm(normals, axis=1)
+    keep = lengths > 1e-9
+    normals = normals[keep] / lengths[keep, None]
+    offsets = -np.einsum("kd,kd->k", normals, samples[keep, 0])
+    counts = np.count_nonzero(
+        np.abs(_transform(points, normals.T) + offsets) < params.plane_threshold, axis=0
+    )
+    supported = np.nonzero(counts >= params.min_plane_fraction * points.shape[0])[0]
+    if supported.size == 0:
+        return None
+    best = supported[np.argmin(np.abs(offsets[supported]))]
+    normal, offset = normals[best].astype(np.float64), float(offsets[best])
+    points = points.astype(np.float64)
+    for _ in range(2):
+        inliers = np.abs(_transform(points, normal) + offset) < params.plane_threshold
+        centre = points[inliers].mean(axis=0)
+        normal = np.linalg.svd(points[inliers] - centre, full_matrices=False)[2][2]
+        offset = -float(normal @ centre)
+    if offset < 0:  # orient the normal towards the camera centre
+        normal, offset = -normal, -offset
+    return normal, offset, np.abs(_transform(points, normal) + offset) < params.plane_threshold
+
+
+def _plane_basis(normal: np.ndarray) -> np.ndarray:
+    helper = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(normal, helper)
+    e1 /= np.linalg.norm(e1)
+    return np.vstack([e1, np.cross(normal, e1)])
+
+
+def fit_table_plane(frame: Frame, params: ExtractionParams = DEFAULT_PARAMS) -> TablePlane | None:
+    """The table plane: of the large planes in a subsampled cloud, the one nearest the camera."""
+    step = params.ransac_stride
+    vs, us = np.nonzero(frame.valid_depth()[::step, ::step])
+    vs, us = vs * step, us * step
+    points = _camera_rays(frame, us, vs).astype(np.float32) * frame.depth[vs, us, None]
+    found = _ransac_plane(points, np.random.default_rng(params.seed), params)
+    if found is None:
+        return None
+    normal, offset, inliers = found
+    basis = _plane_basis(normal)
+    flat = _transform(points[inliers], basis.T).astype(np.float32)
+    hull = cv2.approxPolyDP(cv2.convexHull(flat), params.outline_tolerance, closed=True)
+    hull = hull.reshape(-1, 2).astype(np.float64)
+    if _signed_area(hull) < 0:
+        hull = hull[::-1]
+    return TablePlane(normal=normal, offset=offset, outline=hull, basis=basis)
+
+
+def _signed_area(polygon: np.ndarray) -> float:
+    x, y = polygon[:, 0], polygon[:, 1]
+    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+
+
+def _foreground(
+    frame: Frame, plane: TablePlane, params: ExtractionParams
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Pixels (us, vs), camera points (float32) and heights of everything above the table top."""
+    cam = frame.camera
+    f = cam.focal_px
+    a, b, c = (float(v) for v in plane.normal)
+    # n . X = depth * (a u' + b v' + c) with u', v' the normalised image coordinates.
+    col = np.float32(a / f) * (
+        np.arange(cam.width, dtype=np.float32) + np.float32(0.5 - cam.width / 2)
+    )
+    row = np.float32(b / f) * (
+        np.arange(cam.height, dtype=np.float32) + np.float32(0.5 - cam.height / 2)
+    ) + np.float32(c)
+    heights = frame.depth * (row[:, None] + col[None, :])
+    heights += np.float32(plane.offset)
+    above = heights > params.height_margin
+    above &= heights < params.max_height
+    above &= frame.depth < np.float32(cam.far * 0.999)
+    vs, us = np.nonzero(above)
+    z = frame.depth[vs, us]
+    points = np.empty((us.size, 3), dtype=np.float32)
+    points[:, 0] = (us + np.float32(0.5 - cam.width / 2)) * np.float32(1 / f) * z
+    points[:, 1] = (vs + np.float32(0.5 - cam.height / 2)) * np.float32(1 / f) * z
+    points[:, 2] = z
+    inside = plane.inside_outline(points, params.region_margin)
+    return us[inside], vs[inside], points[inside], heights[vs[inside], us[inside]]
+
+
+def _neighbour_edges(
+    shape: tuple[int, int], us: np.ndarray, vs: np.ndarray, points: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pairs of 8-neighbouring pixels (indices into us/vs) and their points' squared distances."""
+    index = np.full(shape, -1, dtype=np.int64)
+    index[vs, us] = np.arange(us.size)
+    sources, targets = [], []
+    for dv, du in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        nv, nu = vs + dv, us + du
+        ok = (nv < shape[0]) & (nu >= 0) & (nu < shape[1])
+        src = np.nonzero(ok)[0]
+        dst = index[nv[ok], nu[ok]]
+        linked = dst >= 0
+        sources.append(src[linked])
+        targets.append(dst[linked])
+    src, dst = np.concatenate(sources), np.concatenate(targets)
+    return src, dst, np.sum((points[src] - points[dst]) ** 2, axis=1)
+
+
+def _cluster_labels(
+    shape: tuple[int, int],
+    us: np.ndarray,
+    vs: np.ndarray,
+    points: np.ndarray,
+    params: ExtractionParams,
+) -> np.ndarray:
+    """Cluster label of every pixel (-1: noise): components of pixels whose points are close.
+
+    Pixels on a face seen at a grazing angle are far apart in 3D and can form thin fragments of
+    their own; a fragment smaller than ``min_cluster_pixels`` joins the large cluster it touches
+    within ``attach_distance``, or is dropped as noise.
+    """
+    src, dst, dist2 = _neighbour_edges(shape, us, vs, points)
+    close = dist2 < params.neighbour_distance**2
+    graph = coo_matrix(
+        (np.ones(int(close.sum()), dtype=np.int8), (src[close], dst[close])),
+        shape=(us.size, us.size),
+    )
+    labels = connected_components(graph, directed=False)[1]
+    counts = np.bincount(labels)
+    small = counts[labels] < params.min_cluster_pixels
+    touch = (small[src] != small[dst]) & (dist2 < params.attach_distance**2)
+    fragment = np.where(small[src[touch]], labels[src[touch]], labels[dst[touch]])
+    host = np.where(small[src[touch]], labels[dst[touch]], labels[src[touch]])
+    order = np.argsort(dist2[touch])[::-1]  # nearest host written last wins
+    adopt = np.full(counts.size, -1, dtype=np.int64)
+    adopt[np.nonzero(counts >= params.min_cluster_pixels)[0]] = np.nonzero(
+        counts >= params.min_cluster_pixels
+    )[0]
+    adopt[fragment[order]] = host[order]
+    return adopt[labels]
+
+
+def _hull_mask(shape: tuple[int, int], image_points: np.ndarray) -> np.ndarray:
+    """Filled convex hull of image points (pixel-centre coordinates), (H, W) bool."""
+    shift = 4
+    fixed = np.round((image_points - 0.5) * (1 << shift)).astype(np.int32)
+    hull = cv2.convexHull(fixed)
+    canvas = np.zeros(shape, dtype=np.uint8)
+    cv2.fillConvexPoly(canvas, hull, 1, lineType=cv2.LINE_8, shift=shift)
+    return canvas.astype(bool)
+
+
+def _footprint_pixels(
+    frame: Frame,
+    us: np.ndarray,
+    vs: np.ndarray,
+    points: np.ndarray,
+    heights: np.ndarray,
+    labels: np.ndarray,
+    plane: TablePlane,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Image points of every point dropped onto the plane, and whether each may join its hull.
+
+    A dropped point may join its own cluster's hull where the image shows the table (the bottom
+    few millimetres of a block, under ``height_margin``) or the cluster itself, not where another
+    cluster stands in front of it.
+    """
+    cam = frame.camera
+    feet = points - heights[:, None] * plane.normal
+    uv = feet[:, :2] / feet[:, 2:3] * cam.focal_px + np.array([cam.width / 2, cam.height / 2])
+    cols = np.clip(uv[:, 0].astype(np.int64), 0, cam.width - 1)
+    rows = np.clip(uv[:, 1].astype(np.int64), 0, cam.height - 1)
+    label_image = np.full((cam.height, cam.width), -1, dtype=np.int64)
+    label_image[vs, us] = np.where(labels >= 0, labels, -2)  # -2: noise, not the table
+    seen = label_image[rows, cols]
+    return uv, (seen == -1) | (seen == labels)
+
+
+def _row_extremes(us: np.ndarray, vs: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """Indices of the leftmost and rightmost pixel of each (cluster, row): all a hull needs."""
+    order = np.lexsort((us, vs, labels))
+    key = labels[order] * (vs.max() + 1) + vs[order]
+    starts = np.nonzero(np.diff(key, prepend=key[0] - 1))[0]
+    ends = np.append(starts[1:], key.size) - 1
+    return np.unique(np.concatenate([order[starts], order[ends]]))
+
+
+def _features_3d(world: np.ndarray, heights: np.ndarray) -> np.ndarray:
+    """height_3d, extent_long, extent_short, volume, centroid_x/y/z from world-frame points."""
+    height = float(heights.max())
+    (cx, cy), (w, h), _ = cv2.minAreaRect(world[:, :2].astype(np.float32))
+    long_side, short_side = max(w, h), min(w, h)
+    base = float(np.mean(world[:, 2] - heights))
+    return np.array(
+        [height, long_side, short_side, long_side * short_side * height, cx, cy, base + height / 2]
+    )
+
+
+def _check_frame(frame: Frame) -> None:
+    h, w = frame.camera.height, frame.camera.width
+    if frame.depth.shape != (h, w) or frame.rgb.shape != (h, w, 3) or frame.rgb.dtype != np.uint8:
+        raise PerceptionError(
+            f"frame must hold an ({h}, {w}, 3) uint8 image and an ({h}, {w}) depth map, got "
+            f"{frame.rgb.shape} {frame.rgb.dtype} and {frame.depth.shape}"
+        )
+
+
+def _groups(labels: np.ndarray) -> list[np.ndarray]:
+    """Indices of each cluster's members (labels >= 0), one array per label in label order."""
+    order = np.argsort(labels, kind="stable")
+    counts = np.bincount(labels + 1)  # counts[0]: noise
+    bounds = np.cumsum(counts)
+    return [order[bounds[k] : bounds[k + 1]] for k in range(counts.size - 1) if counts[k + 1]]
+
+
+def extract_objects(
+    frame: Frame, params: ExtractionParams = DEFAULT_PARAMS
+) -> list[ExtractedObject]:
+    """The objects standing on the table in ``frame``, sorted left to right in the image."""
+    _check_frame(frame)
+    plane = fit_table_plane(frame, params)
+    if plane is None:
+        return []
+    us, vs, points, heights = _foreground(frame, plane, params)
+    if us.size == 0:
+        return []
+    shape = frame.depth.shape
+    labels = _cluster_labels(shape, us, vs, points, params)
+    hull_points = np.column_stack([us, vs]) + 0.5
+    hull_labels = labels
+    extreme = _row_extremes(us, vs, labels)
+    hull_points, hull_labels = hull_points[extreme], labels[extreme]
+    if params.extrude_to_table:
+        feet, usable = _footprint_pixels(frame, us, vs, points, heights, labels, plane)
+        hull_points = np.vstack([hull_points, feet[usable]])
+        hull_labels = np.concatenate([hull_labels, labels[usable]])
+    to_world = frame.camera_to_world()
+    world = _transform(points, to_world[:3, :3].T) + to_world[:3, 3]
+    hull_groups = _groups(hull_labels)
+    objects = [
+        ExtractedObject(
+            mask=_hull_mask(shape, hull_points[hull_members]),
+            points=world[members],
+            features_3d=_features_3d(world[members], heights[members].astype(np.float64)),
+            pixels=np.column_stack([us[members], vs[members]]),
+        )
+        for members, hull_members in zip(_groups(labels), hull_groups, strict=True)
+    ]
+    objects.sort(key=lambda o: float(o.pixels[:, 0].mean()))
+    return objects
+
+
+def environment_from_objects(
+    frame: Frame,
+    objects: list[ExtractedObject],
+    name: str,
+    object_ids: list[str] | tuple[str, ...],
+    category: int | None = None,
+    include_3d: bool = True,
+) -> Environment:
+    """An :class:`Environment` of the extracted objects: raw 2D features (+ 3D features)."""
+    if len(object_ids) != len(objects):
+        raise PerceptionError(f"{len(objects)} objects but {len(object_ids)} ids")
+    features = raw_features_2d(frame.rgb, [o.mask for o in objects])
+    names: tuple[str, ...] = RAW_2D_FEATURES
+    if include_3d:
+        features = np.hstack([features, np.array([o.features_3d for o in objects])])
+        names = RAW_2D_FEATURES + RAW_3D_FEATURES
+    return Environment(name, tuple(object_ids), features, names, category)
