@@ -5,7 +5,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI, Request, status
@@ -73,14 +73,23 @@ async def _poll_active_model(services: Services) -> None:
             log.exception("checking for a new model version failed")
 
 
-def create_app(settings: Settings | None = None, services: Services | None = None) -> FastAPI:
-    """The FastAPI app; start-up migrates, seeds on first start and loads the model."""
+def create_app(
+    settings: Settings | None = None,
+    services: Services | None = None,
+    on_ready: Callable[[], None] | None = None,
+) -> FastAPI:
+    """The FastAPI app; start-up migrates, seeds on first start and loads the model.
+
+    ``services`` replaces the start-up (tests); ``on_ready`` runs once the app can serve.
+    """
     settings = settings or get_settings()
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         app.state.services = services or await run_in_threadpool(start_services, settings)
         poller = asyncio.create_task(_poll_active_model(app.state.services))
+        if on_ready is not None:
+            on_ready()
         try:
             yield
         finally:
