@@ -37,6 +37,7 @@ class ExtractionParams:
     min_cluster_pixels: int = 40  # smaller clusters are fragments or noise
     attach_distance: float = 0.02  # a fragment joins a large cluster it touches this close
     extrude_to_table: bool = True  # add each cluster's footprint on the plane to its hull
+    exclude_others: bool = True  # leave pixels of other objects out of each hull mask
     seed: int = 0  # RANSAC's random stream
 
 
@@ -259,14 +260,29 @@ def _cluster_labels(
     return adopt[labels]
 
 
-def _hull_mask(shape: tuple[int, int], image_points: np.ndarray) -> np.ndarray:
-    """Filled convex hull of image points (pixel-centre coordinates), (H, W) bool."""
+def _hull_mask(
+    label_image: np.ndarray, image_points: np.ndarray, own: int, exclude_others: bool
+) -> np.ndarray:
+    """Filled convex hull of image points (pixel-centre coordinates), (H, W) bool.
+
+    With ``exclude_others`` the pixels that another cluster occupies are left out: where a block
+    in front hides part of this one, the hull of the visible part would otherwise cover it.
+    """
     shift = 4
-    fixed = np.round((image_points - 0.5) * (1 << shift)).astype(np.int32)
-    hull = cv2.convexHull(fixed)
-    canvas = np.zeros(shape, dtype=np.uint8)
-    cv2.fillConvexPoly(canvas, hull, 1, lineType=cv2.LINE_8, shift=shift)
-    return canvas.astype(bool)
+    hull = cv2.convexHull(np.round((image_points - 0.5) * (1 << shift)).astype(np.int32))
+    corner = np.maximum(hull.reshape(-1, 2).min(axis=0) >> shift, 0)
+    height, width = label_image.shape
+    stop = np.minimum((hull.reshape(-1, 2).max(axis=0) >> shift) + 2, (width, height))
+    window = np.zeros((stop[1] - corner[1], stop[0] - corner[0]), dtype=np.uint8)
+    offset = (-int(corner[0]) << shift, -int(corner[1]) << shift)
+    cv2.fillConvexPoly(window, hull + np.array(offset, dtype=np.int32), 1, cv2.LINE_8, shift)
+    inside = window.astype(bool)
+    if exclude_others:
+        labels = label_image[corner[1] : stop[1], corner[0] : stop[0]]
+        inside &= (labels < 0) | (labels == own)
+    mask = np.zeros((height, width), dtype=bool)
+    mask[corner[1] : stop[1], corner[0] : stop[0]] = inside
+    return mask
 
 
 def _footprint_pixels(
@@ -276,6 +292,7 @@ def _footprint_pixels(
     points: np.ndarray,
     heights: np.ndarray,
     labels: np.ndarray,
+    label_image: np.ndarray,
     plane: TablePlane,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Image points of every point dropped onto the plane, and whether each may join its hull.
@@ -289,8 +306,6 @@ def _footprint_pixels(
     uv = feet[:, :2] / feet[:, 2:3] * cam.focal_px + np.array([cam.width / 2, cam.height / 2])
     cols = np.clip(uv[:, 0].astype(np.int64), 0, cam.width - 1)
     rows = np.clip(uv[:, 1].astype(np.int64), 0, cam.height - 1)
-    label_image = np.full((cam.height, cam.width), -1, dtype=np.int64)
-    label_image[vs, us] = np.where(labels >= 0, labels, -2)  # -2: noise, not the table
     seen = label_image[rows, cols]
     return uv, (seen == -1) | (seen == labels)
 
@@ -345,12 +360,14 @@ def extract_objects(
         return []
     shape = frame.depth.shape
     labels = _cluster_labels(shape, us, vs, points, params)
+    # -1: no object (table, background); -2: noise, which is not the table either.
+    label_image = np.full(shape, -1, dtype=np.int64)
+    label_image[vs, us] = np.where(labels >= 0, labels, -2)
     hull_points = np.column_stack([us, vs]) + 0.5
-    hull_labels = labels
     extreme = _row_extremes(us, vs, labels)
     hull_points, hull_labels = hull_points[extreme], labels[extreme]
     if params.extrude_to_table:
-        feet, usable = _footprint_pixels(frame, us, vs, points, heights, labels, plane)
+        feet, usable = _footprint_pixels(frame, us, vs, points, heights, labels, label_image, plane)
         hull_points = np.vstack([hull_points, feet[usable]])
         hull_labels = np.concatenate([hull_labels, labels[usable]])
     to_world = frame.camera_to_world()
@@ -358,7 +375,12 @@ def extract_objects(
     hull_groups = _groups(hull_labels)
     objects = [
         ExtractedObject(
-            mask=_hull_mask(shape, hull_points[hull_members]),
+            mask=_hull_mask(
+                label_image,
+                hull_points[hull_members],
+                int(labels[members[0]]),
+                params.exclude_others,
+            ),
             points=world[members],
             features_3d=_features_3d(world[members], heights[members].astype(np.float64)),
             pixels=np.column_stack([us[members], vs[members]]),
