@@ -17,7 +17,9 @@ pair's description, and per-pair softmax normalisers are segment sums over conti
 
 from __future__ import annotations
 
+import functools
 import hashlib
+import itertools
 import json
 import math
 import time
@@ -32,7 +34,7 @@ import scipy.linalg
 import scipy.optimize
 import scipy.sparse as sp
 from scipy.special import xlogy
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from backend.identification.dataset import TARGET_FLOOR, Dataset, selected_mass
 from backend.identification.environment import (
@@ -222,25 +224,33 @@ def compile_design(
     env_sizes = np.array([e.n_objects for e in envs], dtype=np.int64)
     symbol_index = {s: i for i, s in enumerate(layout.symbols)}
     parsed: dict[tuple[str, ...], tuple[str, ...]] = {}
-
     pair_of: dict[tuple[int, tuple[str, ...]], int] = {}
+    raw_pair: dict[tuple[str, tuple[str, ...]], int] = {}  # before parsing, for speed
+    chosen_of: dict[tuple[str, tuple[str, ...]], tuple[int, ...]] = {}
     ident_pair: list[int] = []
-    sel_ident: list[int] = []
-    sel_object: list[int] = []
-    n_selected: list[int] = []
-    for a, ident in enumerate(dataset.identifications):
-        desc = parsed.get(ident.description)
-        if desc is None:
-            desc = tuple(sorted(lexicon.parse(ident.description)))
-            parsed[ident.description] = desc
-        e = env_index[ident.environment]
-        i = pair_of.setdefault((e, desc), len(pair_of))
+    ident_chosen: list[tuple[int, ...]] = []
+    for ident in dataset.identifications:
+        key = (ident.environment, ident.description)
+        i = raw_pair.get(key)
+        if i is None:
+            desc = parsed.get(ident.description)
+            if desc is None:
+                desc = parsed[ident.description] = tuple(sorted(lexicon.parse(ident.description)))
+            i = raw_pair[key] = pair_of.setdefault(
+                (env_index[ident.environment], desc), len(pair_of)
+            )
         ident_pair.append(i)
-        lookup = object_index[e]
-        chosen = {lookup[o] for o in ident.selected}
-        sel_object.extend(chosen)
-        sel_ident.extend([a] * len(chosen))
-        n_selected.append(len(chosen))
+        key = (ident.environment, ident.selected)
+        chosen = chosen_of.get(key)
+        if chosen is None:
+            lookup = object_index[env_index[ident.environment]]
+            chosen = chosen_of[key] = tuple(sorted({lookup[o] for o in ident.selected}))
+        ident_chosen.append(chosen)
+    n_selected = np.fromiter(map(len, ident_chosen), dtype=np.int64, count=len(ident_chosen))
+    sel_object = np.fromiter(
+        itertools.chain.from_iterable(ident_chosen), dtype=np.int64, count=int(n_selected.sum())
+    )
+    sel_ident = np.repeat(np.arange(n_selected.size), n_selected)
 
     n_pairs = len(pair_of)
     pair_environment = np.empty(n_pairs, dtype=np.int64)
@@ -258,13 +268,12 @@ def compile_design(
 
     # Summed targets: every identification puts `floor` on every object, plus
     # (selected_mass - floor) on each object it selected (dataset.selected_mass is the one formula).
-    k = np.asarray(n_selected, dtype=np.float64)
+    k = n_selected.astype(np.float64)
     n_obj = lengths[ident_pair_arr].astype(np.float64)
     mass = selected_mass(n_obj, k, floor)
-    sel_ident_arr = np.asarray(sel_ident, dtype=np.int64)
-    sel_rows = pair_start[ident_pair_arr[sel_ident_arr]] + np.asarray(sel_object, dtype=np.int64)
+    sel_rows = pair_start[ident_pair_arr[sel_ident]] + sel_object
     target_sum = count[row_pair] * floor
-    target_sum += np.bincount(sel_rows, weights=mass[sel_ident_arr] - floor, minlength=n_rows)
+    target_sum += np.bincount(sel_rows, weights=mass[sel_ident] - floor, minlength=n_rows)
     selected_count = np.bincount(sel_rows, minlength=n_rows).astype(np.float64)
     per_ident = xlogy(k * mass, mass) + xlogy((n_obj - k) * floor, floor)
     neg_entropy = np.bincount(ident_pair_arr, weights=per_ident, minlength=n_pairs)
@@ -336,6 +345,7 @@ class Objective:
         self._row_count = design.count[design.row_pair]
         self._constant = float(design.neg_entropy.sum())
         self._starts = design.pair_start[:-1]
+        self._hess: _HessianStructure | None = None
 
     def log_q(self, beta: np.ndarray) -> np.ndarray:
         """log q for every row (per-pair log-softmax of the scores)."""
@@ -362,16 +372,100 @@ class Objective:
         return kl / self.n + 0.5 * self.l2 * float(beta @ beta), grad / self.n + self.l2 * beta
 
     def hessian(self, beta: np.ndarray) -> np.ndarray:
-        """(1/N) sum Phi (diag q - q q^T) Phi^T + l2 I, dense (n_params, n_params)."""
-        q = np.exp(self.log_q(beta))
-        d = self.design
-        weighted = d.phi.multiply((self._row_count * q)[:, None]).tocsr()
-        first = (self._phi_t @ weighted).toarray()
-        mean_phi = self._segments @ d.phi.multiply(q[:, None]).tocsr()  # (pairs, params): Phi q
-        second = (mean_phi.T @ mean_phi.multiply(d.count[:, None]).tocsr()).toarray()
-        h = (first - second) / self.n
-        h[np.diag_indices_from(h)] += self.l2
+        """(1/N) sum Phi (diag q - q q^T) Phi^T + l2 I, dense (n_params, n_params).
+
+        Computed as sum_r w_r phi_r phi_r^T - sum_i c_i u_i u_i^T with w_r = c_i q_r and
+        u_i = sum_{r in i} q_r phi_r, through precomputed within-row and within-pair outer
+        product index structures (built on first use).
+        """
+        if self._hess is None:
+            self._hess = _HessianStructure(self.design)
+        return self._hess.hessian(np.exp(self.log_q(beta)), self._row_count, self.n, self.l2)
+
+
+def _upper_pairs(group_start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every pair (a, b), a <= b, of entries in the same group; groups given by start offsets."""
+    sizes = np.diff(group_start)
+    entry_group = np.repeat(np.arange(sizes.size), sizes)
+    position = np.arange(int(group_start[-1]), dtype=np.int64) - group_start[:-1][entry_group]
+    partners = sizes[entry_group] - position
+    a = np.repeat(np.arange(position.size, dtype=np.int64), partners)
+    return a, a + _ragged_arange(partners)
+
+
+class _HessianStructure:
+    """Index arrays that reduce the Hessian to two weighted bincounts (upper triangle only).
+
+    H = sum_r w_r phi_r phi_r^T - sum_i c_i u_i u_i^T with w_r = c_i q_r and
+    u_i = sum_{r in i} q_r phi_r. Entries of u_i live in "slots", one per (pair, column).
+    """
+
+    def __init__(self, design: Design) -> None:
+        phi = design.phi
+        self.k = k = phi.shape[1]
+        indptr = phi.indptr.astype(np.int64)
+        cols = phi.indices.astype(np.int64)
+        entry_row = np.repeat(np.arange(phi.shape[0]), np.diff(indptr))
+        a, b = _upper_pairs(indptr)
+        self.row_of_pair = entry_row[a].astype(np.int32)
+        self.row_product = phi.data[a] * phi.data[b]
+        self.row_flat = (cols[a] * k + cols[b]).astype(np.int32)
+        self.entry_row, self.entry_value = entry_row, phi.data
+        slot_pair, slot_col, self.entry_slot = _slots(design, indptr, cols, entry_row)
+        self.n_slots = int(slot_pair.size)
+        slot_start = np.searchsorted(slot_pair, np.arange(design.n_pairs + 1))
+        self.slot_a, self.slot_b = _upper_pairs(slot_start)
+        self.slot_flat = (slot_col[self.slot_a] * k + slot_col[self.slot_b]).astype(np.int32)
+        self.slot_count = design.count[slot_pair[self.slot_a]]
+
+    def hessian(self, q: np.ndarray, row_count: np.ndarray, n: int, l2: float) -> np.ndarray:
+        """The Hessian at row probabilities ``q``."""
+        k = self.k
+        first = np.bincount(
+            self.row_flat,
+            weights=self.row_product * (row_count * q)[self.row_of_pair],
+            minlength=k * k,
+        )
+        u = np.bincount(
+            self.entry_slot, weights=q[self.entry_row] * self.entry_value, minlength=self.n_slots
+        )
+        second = np.bincount(
+            self.slot_flat,
+            weights=self.slot_count * u[self.slot_a] * u[self.slot_b],
+            minlength=k * k,
+        )
+        upper = ((first - second) / n).reshape(k, k)
+        h = upper + upper.T
+        h[np.diag_indices(k)] = np.diag(upper) + l2
         return h
+
+
+def _slots(
+    design: Design, indptr: np.ndarray, cols: np.ndarray, entry_row: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(pair, column) slots sorted by pair, and each entry's slot.
+
+    Fast path: every row of a pair has the first row's column pattern (true for designs from
+    :func:`compile_design`, which keeps explicit zeros); otherwise fall back to np.unique.
+    """
+    k = design.phi.shape[1]
+    row_nnz = np.diff(indptr)
+    first_row = design.pair_start[:-1]
+    first_row_of = first_row[design.row_pair]
+    position = np.arange(cols.size) - indptr[entry_row]
+    same_size = np.array_equal(row_nnz, row_nnz[first_row_of])
+    if same_size and np.array_equal(cols, cols[indptr[first_row_of[entry_row]] + position]):
+        pair_nnz = row_nnz[first_row]
+        slot_start = np.concatenate([[0], np.cumsum(pair_nnz)]).astype(np.int64)
+        entry_pair = design.row_pair[entry_row]
+        entry_slot = slot_start[entry_pair] + position
+        first_entries = indptr[first_row]
+        slot_pair = np.repeat(np.arange(design.n_pairs), pair_nnz)
+        slot_col = cols[np.repeat(first_entries, pair_nnz) + _ragged_arange(pair_nnz)]
+        return slot_pair, slot_col, entry_slot
+    key = design.row_pair[entry_row] * k + cols
+    slot_key, entry_slot = np.unique(key, return_inverse=True)
+    return slot_key // k, slot_key % k, entry_slot
 
 
 @dataclass
@@ -440,10 +534,16 @@ def _scipy(
     )
 
 
+@functools.cache
+def _blas_controller() -> ThreadpoolController:
+    """One controller for the process (inspecting the loaded libraries costs milliseconds)."""
+    return ThreadpoolController()
+
+
 def solve(objective: Objective, solver: str, tol: float, max_iter: int) -> FitResult:
     """Minimise ``objective`` from beta = 0 with ``solver`` (one of :data:`SOLVERS`)."""
     beta0 = np.zeros(objective.design.phi.shape[1])
-    with threadpool_limits(limits=1, user_api="blas"):
+    with _blas_controller().limit(limits=1, user_api="blas"):
         if solver == "newton":
             return _newton(objective, beta0, tol, max_iter)
         if solver == "bfgs":

@@ -152,15 +152,23 @@ def simulated_selections(
     return [tuple(ids[row]) for row in chosen]
 
 
-def random_description(rng: np.random.Generator, env: Environment) -> tuple[str, ...]:
-    """One to three paper symbols from different groups; colours only those present in ``env``."""
-    present = set(_color_of(env))
-    candidates = [s for s in PAPER_SYMBOLS if _GROUP_OF[s] != "color" or s in present]
+def random_description(
+    rng: np.random.Generator, env: Environment, target: int | None = None
+) -> tuple[str, ...]:
+    """One to three paper symbols, from different groups, that suit object ``target`` (random if
+    None): symbols for which it is among the two best-fitting objects of ``env``."""
+    target = int(rng.integers(env.n_objects)) if target is None else target
+    fitting = []
+    for s in PAPER_SYMBOLS:
+        meaning = symbol_meaning(env, s)
+        if meaning[target] >= np.sort(meaning)[-min(2, env.n_objects)] and meaning[target] > 0:
+            fitting.append(s)
+    if not fitting:
+        fitting = list(PAPER_SYMBOLS[:4])
     n_symbols = int(rng.choice([1, 2, 3], p=[0.4, 0.4, 0.2]))
-    order = rng.permutation(len(candidates))
     symbols: list[str] = []
-    for i in order:
-        s = candidates[i]
+    for i in rng.permutation(len(fitting)):
+        s = fitting[i]
         if all(_GROUP_OF[t] != _GROUP_OF[s] for t in symbols):
             symbols.append(s)
         if len(symbols) == n_symbols:
