@@ -2,7 +2,7 @@
 import { ApiError, request, sleep } from "./api.js";
 import { cvTable } from "./cvtable.js";
 import { el, replaceChildren, setText } from "./dom.js";
-import { formatValue, percent, table } from "./tables.js";
+import { autoColumns, flatten, formatValue, percent, table } from "./tables.js";
 
 const TOKEN_KEY = "deixis.adminToken";
 const JOB_KEY = "deixis.retrainJob";
@@ -111,42 +111,100 @@ function pick(object, ...keys) {
   return undefined;
 }
 
+const fixed = (digits) => (value) => (typeof value === "number" ? value.toFixed(digits) : formatValue(value));
+const share = (value) => percent(value);
+
+const ENVIRONMENT_COLUMNS = [
+  { key: "environment_id", label: "environment" },
+  { key: "tasks", label: "descriptions", numeric: true },
+  { key: "human", label: "human selections", numeric: true },
+  { key: "synthetic", label: "synthetic", numeric: true },
+];
+const PLAYER_COLUMNS = [
+  { key: "display_name", label: "name" },
+  { key: "player_id", label: "id" },
+  { key: "synthetic", label: "synthetic" },
+  { key: "gold_answered", label: "gold tasks", numeric: true },
+  { key: "gold_accuracy", label: "gold accuracy", numeric: true, format: share },
+];
+const DESCRIPTION_COLUMNS = [
+  { key: "environment_id", label: "environment" },
+  { key: "description", label: "description" },
+  { key: "human", label: "human", numeric: true },
+  { key: "skips", label: "skips", numeric: true },
+  { key: "alpha", label: "α MASI", numeric: true, format: fixed(3) },
+  { key: "jaccard", label: "Jaccard", numeric: true, format: fixed(3) },
+  { key: "synthetic", label: "seed", numeric: true },
+  { key: "synthetic_alpha", label: "seed α", numeric: true, format: fixed(3) },
+  { key: "synthetic_jaccard", label: "seed Jaccard", numeric: true, format: fixed(3) },
+];
+const MODEL_COLUMNS = [
+  { key: "version", label: "version" },
+  { key: "active", label: "" },
+  { key: "created_at", label: "created (UTC)", format: (v) => formatValue(v).replace("T", " ").slice(0, 19) },
+  { key: "n_identifications", label: "identifications", numeric: true },
+  { key: "include_synthetic", label: "with seed" },
+  { key: "metrics.t_lklh", label: "t_lklh", numeric: true, format: share },
+  { key: "metrics.kl", label: "KL", numeric: true, format: fixed(3) },
+  { key: "metrics.top1", label: "top-1", numeric: true, format: share },
+  { key: "metrics.training_loss", label: "training loss", numeric: true, format: fixed(4) },
+  { key: "metrics.fit_seconds", label: "fit [s]", numeric: true, format: fixed(2) },
+  { key: "metrics.converged", label: "converged" },
+];
+
+/** The columns of `columns` that the rows have, plus any further keys the server sent. */
+function columnsFor(rows, columns) {
+  const flat = rows.map((row) => flatten(row));
+  const known = new Set(columns.map((c) => c.key));
+  const present = columns.filter((c) => flat.some((row) => row[c.key] !== undefined));
+  const extra = autoColumns(flat).filter((c) => !known.has(c.key) && c.key !== "task_id");
+  return [...present, ...extra];
+}
+
 /** The overall figures at the top. */
 function renderFigures(stats) {
-  const agreement = pick(stats, "agreement", "overall_agreement") || {};
-  const totals = pick(stats, "totals", "counts") || stats;
+  const totals = pick(stats, "totals") || {};
+  const agreement = pick(stats, "agreement") || {};
+  const seed = pick(stats, "synthetic_agreement") || {};
   const figures = [
-    ["selections", pick(totals, "n_selections", "selections", "human_selections")],
-    ["players", pick(totals, "n_players", "players_count", "annotators")],
-    ["alpha (MASI)", pick(agreement, "alpha_masi", "krippendorff_alpha", "alpha")],
-    ["mean pairwise Jaccard", pick(agreement, "mean_jaccard", "mean_pairwise_jaccard", "jaccard")],
+    ["human selections", totals.selections],
+    ["skips", totals.skips],
+    ["players", totals.players],
+    ["descriptions (tasks)", totals.tasks],
+    ["α MASI (people)", agreement.alpha],
+    ["mean pairwise Jaccard (people)", agreement.jaccard],
+    ["synthetic seed selections", totals.synthetic_selections],
+    ["α MASI (seed)", seed.alpha],
+    ["Jaccard (seed)", seed.jaccard],
   ];
   replaceChildren($("figures"), figures
-    .filter(([, value]) => value !== undefined && typeof value !== "object")
+    .filter(([, value]) => value !== undefined)
     .map(([label, value]) => el("div", {}, el("dt", {}, label), el("dd", {}, formatValue(value)))));
 }
 
 /** Every section built from /api/admin/stats. */
 function renderStats(stats) {
   renderFigures(stats);
-  replaceChildren($("environments-table"), table(pick(stats, "environments", "per_environment") || []));
-  const players = (pick(stats, "players", "per_player") || []).map((p) => ({
-    ...p,
-    gold_accuracy: typeof p.gold_accuracy === "number" ? percent(p.gold_accuracy) : p.gold_accuracy,
-  }));
-  replaceChildren($("players-table"), table(players, null, { empty: "No players yet." }));
+  const environments = pick(stats, "environments") || [];
+  replaceChildren($("environments-table"), table(environments, columnsFor(environments, ENVIRONMENT_COLUMNS)));
+  // people first, then the synthetic annotators of the seed
+  const players = [...(pick(stats, "players") || [])].sort((a, b) => Number(Boolean(a.synthetic)) - Number(Boolean(b.synthetic)));
+  replaceChildren($("players-table"), table(players, columnsFor(players, PLAYER_COLUMNS), { empty: "No players yet." }));
   renderDescriptions();
-  const cv = pick(stats, "cross_validation", "cv", "table_one");
+  const cv = pick(stats, "cross_validation");
   const cvElement = cvTable(cv);
-  replaceChildren($("cv-table"), cvElement || (cv ? table(Array.isArray(cv) ? cv : [cv]) : el("p", { class: "small" }, "The active model has no cross-validation results yet.")));
+  const fallback = cv ? table(Array.isArray(cv) ? cv : [cv]) : el("p", { class: "small" }, "The active model has no cross-validation results yet.");
+  replaceChildren($("cv-table"), cvElement || fallback);
 }
 
 /** The per-description table, filtered by the search box. */
 function renderDescriptions() {
-  const rows = pick(state.stats, "descriptions", "per_description") || [];
+  const rows = pick(state.stats, "descriptions") || [];
   const needle = $("description-filter").value.trim().toLowerCase();
-  const shown = needle ? rows.filter((row) => JSON.stringify(Object.values(row)).toLowerCase().includes(needle)) : rows;
-  replaceChildren($("descriptions-table"), table(shown, null, { empty: needle ? "No description matches." : "No descriptions yet." }));
+  const matches = (row) => `${row.environment_id} ${row.description}`.toLowerCase().includes(needle);
+  const shown = needle ? rows.filter(matches) : rows;
+  const empty = needle ? "No description matches." : "No descriptions yet.";
+  replaceChildren($("descriptions-table"), table(shown, columnsFor(rows, DESCRIPTION_COLUMNS), { empty }));
 }
 
 /** The model version history. */
@@ -154,7 +212,7 @@ function renderModels(models) {
   const active = models.find((m) => m.active);
   setText("active-version", active ? active.version : "none");
   const rows = models.map((m) => ({ ...m, active: m.active ? "active" : "" }));
-  replaceChildren($("models-table"), table(rows, null, { empty: "No model versions yet." }));
+  replaceChildren($("models-table"), table(rows, columnsFor(rows, MODEL_COLUMNS), { empty: "No model versions yet." }));
 }
 
 // ---- retraining ------------------------------------------------------------------

@@ -17,6 +17,8 @@ function normaliseRow(row, fallbackName = "") {
     name: String(pick(row, ["held_out", "name", "label", "environment_id", "environment", "category", "id"]) ?? fallbackName),
     tLklh: pick(row, ["t_lklh", "tlklh", "t_likelihood"]),
     kl: pick(row, ["kl", "KL", "kl_loss", "mean_kl"]),
+    paperTLklh: pick(row, ["paper_t_lklh"]),
+    paperKl: pick(row, ["paper_kl"]),
   };
 }
 
@@ -76,11 +78,14 @@ function categoryName(name) {
 function resultCells(result, first) {
   const sep = first ? null : "sep";
   if (!result) return [el("td", { class: sep }), el("td"), el("td")];
-  const kl = typeof result.kl === "number" ? result.kl.toFixed(2) : "–";
+  const twoDigits = (value) => (typeof value === "number" ? value.toFixed(2) : "–");
+  // the paper's figure for the same row, where there is one, in small type below ours
+  const paper = (value, format) =>
+    typeof value === "number" ? [el("br"), el("small", { class: "paper", title: "the paper's Table I" }, `paper ${format(value)}`)] : [];
   return [
     el("th", { scope: "row", class: sep }, result.name),
-    el("td", { class: "num" }, percent(result.tLklh)),
-    el("td", { class: "num" }, kl),
+    el("td", { class: "num" }, percent(result.tLklh), paper(result.paperTLklh, percent)),
+    el("td", { class: "num" }, twoDigits(result.kl), paper(result.paperKl, twoDigits)),
   ];
 }
 

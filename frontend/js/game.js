@@ -181,7 +181,7 @@ function showTask(task) {
 /** Show the end screen. */
 function showDone(detail) {
   state.task = null;
-  if (detail) setText("done-text", detail);
+  if (detail) setText("done-text", `${detail.charAt(0).toUpperCase()}${detail.slice(1)}`.replace(/\.?$/, "."));
   showOnly(SECTIONS, "done");
 }
 

@@ -1,0 +1,64 @@
+"""The frontend's pure modules, run as ES modules in Chromium (hit-testing, Table I layout)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+
+pytestmark = pytest.mark.browser
+
+SQUARE = [[0, 0], [100, 0], [100, 100], [0, 100]]
+INNER = [[40, 40], [60, 40], [60, 60], [40, 60]]
+FAR = [[200, 0], [220, 0], [220, 20], [200, 20]]
+
+
+def run_module(page: Any, server: Any, module: str, script: str, arg: Any) -> Any:
+    """Import /static/js/<module> in the page and evaluate script(module, arg)."""
+    page.goto(server.url + "/")
+    return page.evaluate(
+        f"async (arg) => {{ const m = await import('/static/js/{module}');"
+        f" return ({script})(m, arg); }}",
+        arg,
+    )
+
+
+def test_hit_test_prefers_the_smallest_outline_and_forgives_near_misses(
+    page: Any, live_server: Any
+) -> None:
+    """Nested outlines: the inner one wins inside it; a near miss counts only within tolerance."""
+    objects = [
+        {"id": "big", "outline": SQUARE},
+        {"id": "small", "outline": INNER},
+        {"id": "far", "outline": FAR},
+    ]
+    script = """(m, objects) => [
+        m.hitTest(objects, 50, 50), m.hitTest(objects, 10, 10), m.hitTest(objects, 150, 10),
+        m.hitTest(objects, 195, 10, 6), m.hitTest(objects, 195, 10, 4), m.hitTest([], 1, 1, 9),
+    ]"""
+    assert run_module(page, live_server, "geometry.js", script, objects) == [
+        "small", "big", None, "far", None, None,
+    ]
+
+
+def test_client_coordinates_map_to_image_pixels(page: Any, live_server: Any) -> None:
+    """A click on a scaled image maps back to the image's own pixels."""
+    script = """(m) => m.clientToImage(
+        110 + 160, 20 + 120, {left: 110, top: 20, width: 320, height: 240}, 640, 480)"""
+    assert run_module(page, live_server, "geometry.js", script, None) == [320, 240]
+
+
+def test_cross_validation_table_has_the_paper_layout(page: Any, live_server: Any) -> None:
+    """22 environments, 5 categories, the average: three column groups of ten rows, as Table I."""
+    envs = [f"e{c}_{i}" for c in range(1, 6) for i in range(1, 6 if c < 5 else 3)]
+    rows = [{"split": "environment", "held_out": e, "t_lklh": 0.9, "kl": 0.1} for e in envs]
+    rows += [{"split": "category", "held_out": str(c), "t_lklh": 0.8, "kl": 0.2} for c in "12345"]
+    rows.append({"split": "average", "held_out": "average", "t_lklh": 0.863, "kl": 0.22})
+    script = """(m, rows) =>
+        m.cvColumns(m.normaliseCv(rows)).map((column) => column.map((r) => r && r.name))"""
+    columns = run_module(page, live_server, "cvtable.js", script, rows)
+    assert columns == [
+        envs[:10],
+        envs[10:20],
+        ["e5_1", "e5_2", None, "γ1", "γ2", "γ3", "γ4", "γ5", None, "average"],
+    ]
