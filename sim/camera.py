@@ -10,7 +10,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet as p
+
+from sim.world import p
 
 
 @dataclass(frozen=True)

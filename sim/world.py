@@ -7,17 +7,47 @@ seen from the head camera, +y away from the robot, +z up, metres.
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import math
+import os
+import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
+from types import ModuleType
 from typing import NamedTuple
 
 import numpy as np
-import pybullet as p
 
 from sim.scene import Block, Scene
+
+
+def _import_pybullet_quietly() -> ModuleType:
+    """Import pybullet without its "pybullet build time" banner on stdout (it breaks --json)."""
+    if "pybullet" in sys.modules:
+        return sys.modules["pybullet"]
+    sys.stdout.flush()
+    try:
+        saved = os.dup(1)
+    except OSError:  # no stdout to protect
+        import pybullet
+
+        return pybullet
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)
+    try:
+        import pybullet
+
+        ctypes.CDLL(None).fflush(None)  # the banner sits in C's stdout buffer until flushed
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+    return pybullet
+
+
+p = _import_pybullet_quietly()
 
 #: Density of the wooden blocks, kg/m^3.
 WOOD_DENSITY = 700.0
