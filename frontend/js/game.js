@@ -366,11 +366,11 @@ function showFeedback(task, outcome, selected, guess) {
   const styleOf = (id) => [selected.includes(id) ? "selected" : "idle", id === guessId ? "guess" : null];
   drawOutlines(canvas, task.objects, task.image_width, task.image_height, styleOf, $("scene-image"));
   setText("feedback-description", task.description);
-  const you = { selected: `You chose ${selected.length} object${selected.length === 1 ? "" : "s"} (blue)`, none: "You said no object fits", skip: "You skipped this one" };
+  const you = { selected: `You chose ${selected.length} object${selected.length === 1 ? "" : "s"} (pink)`, none: "You said no object fits", skip: "You skipped this one" };
   setText("feedback-you", you[outcome]);
   const probability = guess && guess.probabilities ? guess.probabilities[guessId] : undefined;
-  const percent = typeof probability === "number" ? ` (${Math.round(probability * 100)} %)` : "";
-  setText("feedback-model", guessId ? `The model's guess (orange)${percent}` : "The model made no guess");
+  const percent = typeof probability === "number" ? `, ${Math.round(probability * 100)} % sure` : "";
+  setText("feedback-model", guessId ? `The model's guess (dashed cyan)${percent}` : "The model made no guess");
   setText("feedback-verdict", verdict(outcome, selected, guessId));
   $("feedback").hidden = false;
 }

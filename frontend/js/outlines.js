@@ -3,8 +3,9 @@
 export const STYLES = {
   idle: { stroke: "rgba(255, 255, 255, 0.9)", shadow: "rgba(0, 0, 0, 0.7)", width: 1.5, fill: null, dash: [6, 4] },
   hover: { stroke: "#facc15", shadow: "rgba(0, 0, 0, 0.7)", width: 3, fill: "rgba(250, 204, 21, 0.15)", dash: [] },
-  selected: { stroke: "#2563eb", shadow: "rgba(255, 255, 255, 0.9)", width: 4, fill: "rgba(37, 99, 235, 0.30)", dash: [] },
-  guess: { stroke: "#ea580c", shadow: "rgba(0, 0, 0, 0.7)", width: 3, fill: null, dash: [5, 3] },
+  // magenta and cyan: colours no block has (red, green, blue, yellow, white, wood)
+  selected: { stroke: "#d946ef", shadow: "rgba(255, 255, 255, 0.95)", width: 4, fill: "rgba(217, 70, 239, 0.30)", dash: [] },
+  guess: { stroke: "#22d3ee", shadow: "rgba(0, 0, 0, 0.8)", width: 3, fill: null, dash: [6, 4] },
 };
 
 /** Size the canvas backing store to its displayed size times the device pixel ratio; returns the CSS size. */
@@ -56,7 +57,7 @@ export function drawOutlines(canvas, objects, imageWidth, imageHeight, styleOf, 
   context.setTransform(scaleX, 0, 0, scaleY, 0, 0);
   if (background) context.drawImage(background, 0, 0, imageWidth, imageHeight);
   const cssPerImagePixel = canvas.width / (window.devicePixelRatio || 1) / imageWidth;
-  const order = { idle: 0, hover: 1, guess: 2, selected: 3 };
+  const order = { idle: 0, hover: 1, selected: 2, guess: 3 }; // the dashed guess on top
   const styled = objects
     .flatMap((object) => [styleOf(object.id)].flat().filter(Boolean).map((name) => ({ object, name })))
     .sort((a, b) => order[a.name] - order[b.name]);

@@ -113,7 +113,7 @@ def test_select_two_undo_one_submit_shows_feedback_and_stores_target(
     assert selected_ids(page) == [], "a new task starts with nothing selected"
     page.wait_for_selector("#feedback:not([hidden])")
     assert page.inner_text("#feedback-description") == task["description"]
-    assert page.inner_text("#feedback-you") == "You chose 1 object (blue)"
+    assert page.inner_text("#feedback-you") == "You chose 1 object (pink)"
     assert page.inner_text("#feedback-model").startswith("The model's guess")
     assert page.inner_text("#progress-text").startswith(f"1 of {next_task['progress']['goal']}")
     page.screenshot(path=str(screenshot_dir / "game-feedback.png"))
