@@ -85,16 +85,16 @@ async def _upload_text(request: Request) -> str:
         form = await request.form()
         upload = form.get("file")
         if upload is None or isinstance(upload, str):
-            raise HTTPException(status.HTTP_422_UNPROCESSABLE_ENTITY, errors.IMPORT_EMPTY)
+            raise HTTPException(422, errors.IMPORT_EMPTY)
         data = await upload.read()
     else:
         data = await request.body()
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError:
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_ENTITY, errors.IMPORT_NOT_TEXT) from None
+        raise HTTPException(422, errors.IMPORT_NOT_TEXT) from None
     if not text.strip():
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_ENTITY, errors.IMPORT_EMPTY)
+        raise HTTPException(422, errors.IMPORT_EMPTY)
     return text
 
 
@@ -121,5 +121,5 @@ async def import_selections(request: Request, services: ServicesDep) -> ImportRe
     try:
         result = import_jsonl(services.factory, services.catalog, text)
     except ImportFormatError as exc:
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_ENTITY, str(exc)) from None
+        raise HTTPException(422, str(exc)) from None
     return ImportResultOut(imported=result.imported, skipped_duplicates=result.skipped_duplicates)

@@ -34,7 +34,7 @@ def _check_objects(services: Services, task: TaskInfo, selected: list[str]) -> N
     unknown = sorted(set(selected) - set(objects))
     if unknown:
         raise HTTPException(
-            status.HTTP_422_UNPROCESSABLE_ENTITY,
+            422,
             errors.UNKNOWN_OBJECTS.format(
                 unknown=", ".join(unknown),
                 environment=task.environment_id,

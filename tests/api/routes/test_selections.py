@@ -1,0 +1,165 @@
+"""POST /api/selections: stored once, validated, target distribution derivable."""
+
+from __future__ import annotations
+
+import uuid
+from typing import Any
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+from sqlalchemy import func, select
+
+from annotation_db.models import Selection
+from annotation_db.training import selection_target
+from backend.api import errors
+from backend.identification.dataset import TARGET_FLOOR
+from backend.services.bootstrap import Services
+
+
+def count(services: Services) -> int:
+    with services.factory() as session:
+        return session.scalar(select(func.count()).select_from(Selection)) or 0
+
+
+def next_task(client: TestClient, player: dict[str, str]) -> dict[str, Any]:
+    return client.get("/api/tasks/next", headers=player).json()
+
+
+def post(client: TestClient, player: dict[str, str], **body: Any) -> Any:
+    body.setdefault("client_id", str(uuid.uuid4()))
+    return client.post("/api/selections", headers=player, json=body)
+
+
+def test_submit_stores_the_selection_with_the_papers_target(
+    client: TestClient, player: dict[str, str], services: Services
+) -> None:
+    task = next_task(client, player)
+    ids = [o["id"] for o in task["objects"]]
+    response = post(client, player, task_id=task["task_id"], outcome="selected", selected=ids[:2])
+    assert response.status_code == 201
+    body = response.json()
+    assert body["duplicate"] is False
+    assert body["progress"] == {"done": 1, "goal": 30}
+    guess = body["model_guess"]
+    assert set(guess["probabilities"]) == set(ids)
+    assert guess["object_id"] == max(guess["probabilities"], key=guess["probabilities"].get)
+    with services.factory() as session:
+        row = session.get(Selection, body["selection_id"])
+        assert row is not None and row.selected == ids[:2] and not row.synthetic
+        target = selection_target(session, row.id)
+    n = len(ids)
+    expected = np.full(n, TARGET_FLOOR)
+    expected[:2] = (1 - TARGET_FLOOR * (n - 2)) / 2
+    np.testing.assert_allclose(target, expected)
+
+
+def test_repeated_client_id_is_stored_once_and_answered_with_the_first(
+    client: TestClient, player: dict[str, str], services: Services
+) -> None:
+    task = next_task(client, player)
+    first_object = task["objects"][0]["id"]
+    client_id = str(uuid.uuid4())
+    before = count(services)
+    first = post(
+        client,
+        player,
+        task_id=task["task_id"],
+        outcome="selected",
+        selected=[first_object],
+        client_id=client_id,
+    )
+    again = post(client, player, task_id=task["task_id"], outcome="none", client_id=client_id)
+    assert first.status_code == 201 and again.status_code == 200
+    assert again.json()["duplicate"] is True
+    assert again.json()["selection_id"] == first.json()["selection_id"]
+    assert count(services) == before + 1
+
+
+def test_client_id_of_another_player_is_a_conflict(
+    client: TestClient, player: dict[str, str]
+) -> None:
+    task = next_task(client, player)
+    client_id = str(uuid.uuid4())
+    assert (
+        post(
+            client, player, task_id=task["task_id"], outcome="skip", client_id=client_id
+        ).status_code
+        == 201
+    )
+    other = {"X-Player-Token": client.post("/api/players").json()["token"]}
+    response = post(client, other, task_id=task["task_id"], outcome="skip", client_id=client_id)
+    assert response.status_code == 409
+    assert response.json()["detail"] == errors.CLIENT_ID_CONFLICT
+
+
+def test_unknown_object_is_refused_and_nothing_stored(
+    client: TestClient, player: dict[str, str], services: Services
+) -> None:
+    task = next_task(client, player)
+    before = count(services)
+    response = post(
+        client,
+        player,
+        task_id=task["task_id"],
+        outcome="selected",
+        selected=[task["objects"][0]["id"], "zz"],
+    )
+    assert response.status_code == 422
+    assert response.json()["detail"].startswith("selected names object(s) zz")
+    assert count(services) == before
+
+
+def test_unknown_task_is_404_and_nothing_stored(
+    client: TestClient, player: dict[str, str], services: Services
+) -> None:
+    before = count(services)
+    response = post(client, player, task_id=999_999, outcome="skip")
+    assert response.status_code == 404
+    assert response.json()["detail"] == errors.TASK_NOT_FOUND
+    assert count(services) == before
+
+
+@pytest.mark.parametrize(
+    ("outcome", "selected", "message"),
+    [
+        ("selected", [], errors.SELECTED_REQUIRED),
+        ("none", ["a"], errors.SELECTED_FORBIDDEN.format(outcome="none")),
+        ("skip", ["a"], errors.SELECTED_FORBIDDEN.format(outcome="skip")),
+    ],
+)
+def test_selected_must_match_the_outcome(
+    client: TestClient,
+    player: dict[str, str],
+    services: Services,
+    outcome: str,
+    selected: list[str],
+    message: str,
+) -> None:
+    task = next_task(client, player)
+    before = count(services)
+    response = post(client, player, task_id=task["task_id"], outcome=outcome, selected=selected)
+    assert response.status_code == 422
+    assert message in response.json()["detail"]
+    assert count(services) == before
+
+
+def test_none_and_skip_are_stored_but_not_trained_on(
+    client: TestClient, player: dict[str, str], services: Services
+) -> None:
+    from annotation_db.training import training_snapshot
+
+    for outcome in ("none", "skip"):
+        task = next_task(client, player)
+        assert post(client, player, task_id=task["task_id"], outcome=outcome).status_code == 201
+    with services.factory() as session:
+        stored = session.scalars(select(Selection.outcome).where(Selection.synthetic.is_(False)))
+        assert sorted(stored) == ["none", "skip"]
+        assert len(training_snapshot(session, include_synthetic=False).dataset) == 0
+
+
+def test_needs_a_player_token(client: TestClient) -> None:
+    response = client.post(
+        "/api/selections", json={"task_id": 1, "outcome": "skip", "client_id": str(uuid.uuid4())}
+    )
+    assert response.status_code == 401
