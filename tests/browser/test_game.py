@@ -117,6 +117,9 @@ def test_select_two_undo_one_submit_shows_feedback_and_stores_target(
     assert page.inner_text("#feedback-model").startswith("The model's guess")
     assert page.inner_text("#progress-text").startswith(f"1 of {next_task['progress']['goal']}")
     page.screenshot(path=str(screenshot_dir / "game-feedback.png"))
+    click_object(page, next_task, next_task["objects"][0]["id"])
+    assert selected_ids(page) == [next_task["objects"][0]["id"]]
+    page.screenshot(path=str(screenshot_dir / "game.png"))  # the README's picture
 
     rows = stored_selections(live_server, player_of(page)["player_id"])
     assert [(r.task_id, r.outcome, r.selected, r.client_id) for r in rows] == [
