@@ -1,0 +1,107 @@
+"""Start-up, admin token, model registry swaps, retraining (manual, automatic, failing)."""
+
+from __future__ import annotations
+
+import os
+import stat
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from backend.services.admin_token import ensure_admin_token, token_matches
+from backend.services.bootstrap import Services, start_services
+from backend.services.registry import ModelRegistry, ServedModel
+from backend.services.training import Retrainer
+from backend.settings import Settings
+
+
+def test_first_start_seeds_trains_and_prints_the_admin_token_once(tmp_path: Path) -> None:
+    said: list[str] = []
+    settings = Settings(data_dir=tmp_path, seed_source="fixture")
+    services = start_services(settings, say=said.append)
+    services.close()
+    token_lines = [line for line in said if "admin token" in line]
+    assert len(token_lines) == 1 and services.admin_token in token_lines[0]
+    assert any("seeding" in line for line in said)
+    assert services.registry.version is not None
+    assert stat.S_IMODE(os.stat(tmp_path / "admin_token").st_mode) == 0o600
+    again: list[str] = []
+    restarted = start_services(settings, say=again.append)
+    restarted.close()
+    assert restarted.admin_token == services.admin_token
+    assert restarted.registry.version == services.registry.version
+    assert not any("admin token" in line or "seeding" in line for line in again)
+
+
+def test_admin_token_from_settings_is_not_written(tmp_path: Path) -> None:
+    token, generated = ensure_admin_token(Settings(data_dir=tmp_path, admin_token="given-token"))
+    assert (token, generated) == ("given-token", False)
+    assert not (tmp_path / "admin_token").exists()
+    assert token_matches("given-token", token) and not token_matches("given-tokeN", token)
+
+
+def test_swaps_are_atomic_for_readers(services: Services) -> None:
+    served = services.registry.current
+    assert served is not None
+    registry = ModelRegistry()
+    models = [ServedModel(f"v{i}", served.model) for i in range(4)]
+    registry.swap(models[0])
+    seen: set[str] = set()
+    stop = threading.Event()
+
+    def read() -> None:
+        while not stop.is_set():
+            current = registry.current
+            assert current is not None and current in models
+            seen.add(current.version)
+
+    reader = threading.Thread(target=read)
+    reader.start()
+    for model in models * 50:
+        registry.swap(model)
+    stop.set()
+    reader.join()
+    assert seen <= {m.version for m in models}
+
+
+def test_auto_retrain_every_n_selections(services: Services) -> None:
+    before = services.registry.version
+    retrainer = Retrainer(services.factory, services.registry, auto_every=2)
+    assert retrainer.selection_added() is None
+    job_id = retrainer.selection_added()
+    assert job_id is not None
+    assert retrainer.wait_idle(60)
+    job = retrainer.job(job_id)
+    assert job is not None and job.state == "done"
+    assert services.registry.version == job.model_version != before
+
+
+def test_identify_keeps_working_during_retrains(services: Services) -> None:
+    env = services.catalog.environments["fx1"].environment
+    failures: list[Exception] = []
+    versions: set[str] = set()
+    stop = threading.Event()
+
+    def identify() -> None:
+        while not stop.is_set():
+            served = services.registry.current
+            try:
+                assert served is not None
+                p = served.model.predict_proba(env, ("left",))
+                assert np.isclose(p.sum(), 1.0)
+                versions.add(served.version)
+            except Exception as exc:
+                failures.append(exc)
+
+    readers = [threading.Thread(target=identify) for _ in range(2)]
+    for r in readers:
+        r.start()
+    for _ in range(3):
+        services.retrainer.submit(include_synthetic=True)
+    assert services.retrainer.wait_idle(120)
+    stop.set()
+    for r in readers:
+        r.join()
+    assert failures == []
+    assert len(versions) >= 2
