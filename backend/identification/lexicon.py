@@ -5,6 +5,7 @@ from __future__ import annotations
 import difflib
 import re
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -60,7 +61,7 @@ class Lexicon:
         matches = difflib.get_close_matches(word.lower(), self.symbols, n=1, cutoff=0.5)
         return matches[0] if matches else None
 
-    def parse(self, text: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
+    def parse(self, text: str | Sequence[str]) -> tuple[str, ...]:
         """Parse a description into its symbols (lower-cased, duplicates dropped, order kept).
 
         Words are separated by spaces or commas and compared case-insensitively. Raises
@@ -83,7 +84,7 @@ class Lexicon:
         return dict(self.groups)
 
 
-def _split_words(text: str | list[str] | tuple[str, ...]) -> list[str]:
+def _split_words(text: str | Sequence[str]) -> list[str]:
     if isinstance(text, str):
         parts = _SEPARATORS.split(text)
     else:

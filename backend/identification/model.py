@@ -407,9 +407,14 @@ class _HessianStructure:
         cols = phi.indices.astype(np.int64)
         entry_row = np.repeat(np.arange(phi.shape[0]), np.diff(indptr))
         a, b = _upper_pairs(indptr)
-        self.row_of_pair = entry_row[a].astype(np.int32)
-        self.row_product = phi.data[a] * phi.data[b]
-        self.row_flat = (cols[a] * k + cols[b]).astype(np.int32)
+        # Row outer products as a (k*k, n_rows) CSC matrix: the pairs come out ordered by row,
+        # so the CSC arrays are built directly, without a sort.
+        row_nnz = np.diff(indptr)
+        outer_start = np.concatenate([[0], np.cumsum(row_nnz * (row_nnz + 1) // 2)])
+        self.row_outer = sp.csc_matrix(
+            (phi.data[a] * phi.data[b], (cols[a] * k + cols[b]).astype(np.int32), outer_start),
+            shape=(k * k, phi.shape[0]),
+        )
         self.entry_row, self.entry_value = entry_row, phi.data
         slot_pair, slot_col, self.entry_slot = _slots(design, indptr, cols, entry_row)
         self.n_slots = int(slot_pair.size)
@@ -421,11 +426,7 @@ class _HessianStructure:
     def hessian(self, q: np.ndarray, row_count: np.ndarray, n: int, l2: float) -> np.ndarray:
         """The Hessian at row probabilities ``q``."""
         k = self.k
-        first = np.bincount(
-            self.row_flat,
-            weights=self.row_product * (row_count * q)[self.row_of_pair],
-            minlength=k * k,
-        )
+        first = self.row_outer @ (row_count * q)
         u = np.bincount(
             self.entry_slot, weights=q[self.entry_row] * self.entry_value, minlength=self.n_slots
         )
@@ -489,16 +490,16 @@ def _newton(objective: Objective, beta0: np.ndarray, tol: float, max_iter: int) 
         step = _newton_step(objective.hessian(beta), grad)
         slope = float(grad @ step)
         t = 1.0
-        while True:
-            candidate = beta + t * step
-            new_loss = objective.loss(candidate)
-            if new_loss <= loss + 1e-4 * t * slope or t < 1e-10:
-                break
+        new_grad: np.ndarray | None
+        new_loss, new_grad = objective.loss_grad(beta + step)  # the full step is usually taken
+        while not new_loss <= loss + 1e-4 * t * slope:
             t *= 0.5
-        if t < 1e-10:
-            return FitResult(beta, loss, iteration, False, "line search failed")
-        beta = candidate
-        loss, grad = objective.loss_grad(beta)
+            if t < 1e-10:
+                return FitResult(beta, loss, iteration, False, "line search failed")
+            new_loss = objective.loss(beta + t * step)
+            new_grad = None
+        beta = beta + t * step
+        loss, grad = (new_loss, new_grad) if new_grad is not None else objective.loss_grad(beta)
     converged = float(np.max(np.abs(grad), initial=0.0)) < tol
     return FitResult(beta, loss, max_iter, converged, "maximum number of iterations reached")
 

@@ -136,6 +136,18 @@ def symbol_meaning(env: Environment, symbol: str) -> np.ndarray:
     return np.zeros(env.n_objects)
 
 
+def symbol_meanings(env: Environment) -> dict[str, np.ndarray]:
+    """:func:`symbol_meaning` of every paper symbol in ``env``."""
+    return {s: symbol_meaning(env, s) for s in PAPER_SYMBOLS}
+
+
+def suiting_symbols(meanings: dict[str, np.ndarray]) -> np.ndarray:
+    """(n_symbols, n_objects) mask: the object is among the two that best fit the paper symbol."""
+    table = np.vstack([meanings[s] for s in PAPER_SYMBOLS])
+    second = np.sort(table, axis=1)[:, -min(2, table.shape[1])]
+    return (table >= second[:, None]) & (table > 0)
+
+
 def simulated_selections(
     rng: np.random.Generator,
     env: Environment,
@@ -143,9 +155,13 @@ def simulated_selections(
     n_annotators: int,
     noise: float = 0.5,
     margin: float = 0.4,
+    meanings: dict[str, np.ndarray] | None = None,
 ) -> list[tuple[str, ...]]:
     """Each simulated annotator's selection (object ids) for ``description`` in ``env``."""
-    utility = np.sum([symbol_meaning(env, s) for s in description], axis=0)
+    meanings = meanings if meanings is not None else {}
+    utility = np.sum(
+        [meanings[s] if s in meanings else symbol_meaning(env, s) for s in description], axis=0
+    )
     noisy = utility[None, :] + noise * rng.gumbel(size=(n_annotators, env.n_objects))
     chosen = noisy >= noisy.max(axis=1, keepdims=True) - margin
     ids = np.asarray(env.object_ids, dtype=object)
@@ -153,16 +169,18 @@ def simulated_selections(
 
 
 def random_description(
-    rng: np.random.Generator, env: Environment, target: int | None = None
+    rng: np.random.Generator,
+    env: Environment,
+    target: int | None = None,
+    meanings: dict[str, np.ndarray] | None = None,
+    suits: np.ndarray | None = None,
 ) -> tuple[str, ...]:
     """One to three paper symbols, from different groups, that suit object ``target`` (random if
     None): symbols for which it is among the two best-fitting objects of ``env``."""
     target = int(rng.integers(env.n_objects)) if target is None else target
-    fitting = []
-    for s in PAPER_SYMBOLS:
-        meaning = symbol_meaning(env, s)
-        if meaning[target] >= np.sort(meaning)[-min(2, env.n_objects)] and meaning[target] > 0:
-            fitting.append(s)
+    if suits is None:
+        suits = suiting_symbols(meanings if meanings is not None else symbol_meanings(env))
+    fitting = [s for s, ok in zip(PAPER_SYMBOLS, suits[:, target], strict=True) if ok]
     if not fitting:
         fitting = list(PAPER_SYMBOLS[:4])
     n_symbols = int(rng.choice([1, 2, 3], p=[0.4, 0.4, 0.2]))
@@ -189,16 +207,24 @@ def random_dataset(
     descriptions (or only the given ``symbols``, one per description) and simulated annotators."""
     envs: dict[str, Environment] = {}
     idents: list[Identification] = []
+    names = [f"sim{a}" for a in range(annotators)]
     for i in range(n_environments):
         category = i * n_categories // n_environments + 1
         env = random_environment(
             rng, int(rng.integers(n_objects[0], n_objects[1] + 1)), f"syn_{i}", category
         )
         envs[env.name] = env
+        meanings = symbol_meanings(env)
+        suits = suiting_symbols(meanings)
         for _ in range(descriptions_per_environment):
             description = (
-                (str(rng.choice(list(symbols))),) if symbols else random_description(rng, env)
+                (str(rng.choice(list(symbols))),)
+                if symbols
+                else random_description(rng, env, meanings=meanings, suits=suits)
             )
-            for a, selected in enumerate(simulated_selections(rng, env, description, annotators)):
-                idents.append(Identification(env.name, description, selected, f"sim{a}", True))
+            selections = simulated_selections(rng, env, description, annotators, meanings=meanings)
+            idents.extend(
+                Identification(env.name, description, selected, names[a], True)
+                for a, selected in enumerate(selections)
+            )
     return Dataset(envs, idents)
