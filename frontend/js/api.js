@@ -2,11 +2,20 @@
 // {"detail": ...}; NetworkError means the request may not have reached the server.
 
 export class ApiError extends Error {
-  constructor(status, detail) {
+  constructor(status, detail, retryAfterSeconds = null) {
     super(detail);
     this.status = status;
     this.detail = detail;
+    this.retryAfterSeconds = retryAfterSeconds;
   }
+}
+
+const MAX_RETRY_AFTER_S = 60;
+
+/** The Retry-After header in seconds (numbers only), or null. */
+function retryAfter(response) {
+  const seconds = Number(response.headers.get("Retry-After"));
+  return Number.isFinite(seconds) && seconds > 0 ? Math.min(seconds, MAX_RETRY_AFTER_S) : null;
 }
 
 export class NetworkError extends Error {}
@@ -48,7 +57,7 @@ export async function request(path, { method = "GET", json, body, headers = {}, 
       parsed = null;
     }
   }
-  if (!response.ok) throw new ApiError(response.status, detailText(parsed, response.status));
+  if (!response.ok) throw new ApiError(response.status, detailText(parsed, response.status), retryAfter(response));
   return { status: response.status, body: parsed, response };
 }
 
@@ -74,7 +83,7 @@ export async function requestWithRetry(path, options, { delays = [500, 1000, 200
     } catch (error) {
       if (!isTransient(error) || attempt >= delays.length) throw error;
       if (onRetry) onRetry(attempt + 1, error);
-      await sleep(delays[attempt]);
+      await sleep(Math.max(delays[attempt], (error.retryAfterSeconds || 0) * 1000));
     }
   }
 }

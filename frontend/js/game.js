@@ -166,14 +166,19 @@ function showTask(task) {
   stage.style.setProperty("--aspect", String(task.image_width / task.image_height));
   const image = $("scene-image");
   image.alt = `A table with ${task.objects.length} objects`;
-  image.onload = () => {
+  const ready = () => {
+    if (state.task !== task || state.imageReady) return;
     state.imageReady = true;
-    layoutOverlay();
     stage.dataset.ready = "true";
+    layoutOverlay();
   };
+  image.onload = ready;
   image.onerror = () => showError("The environment image did not load. Reload the page to try again.");
   stage.dataset.ready = "false";
+  clearOverlay(); // no old outlines over the image while the next one loads
   image.src = task.image_url;
+  // the same image again (another description of the same environment) may not fire load
+  if (image.complete && image.naturalWidth > 0) ready();
   updateSelectionStatus();
   showOnly(SECTIONS, "play-area");
 }
@@ -211,6 +216,12 @@ function layoutOverlay() {
   const rect = $("scene-image").getBoundingClientRect();
   fitCanvas($("overlay"), rect.width, rect.height);
   redraw();
+}
+
+/** Blank the overlay canvas. */
+function clearOverlay() {
+  const canvas = $("overlay");
+  canvas.getContext("2d").clearRect(0, 0, canvas.width, canvas.height);
 }
 
 /** Redraw the outlines: selected, hovered, the rest faint. */
@@ -399,6 +410,8 @@ function onKeyDown(event) {
   if ($("play-area").hidden || event.ctrlKey || event.metaKey || event.altKey) return;
   if (event.target.closest && event.target.closest("input, textarea, select")) return;
   const key = event.key.length === 1 ? event.key.toLowerCase() : event.key;
+  // Enter/Space on a button or link reached with Tab activate that control, as usual
+  if ((key === "Enter" || key === " ") && event.target.closest && event.target.closest("button, a[href], summary")) return;
   const action = KEY_ACTIONS[key];
   if (!action) return;
   event.preventDefault();

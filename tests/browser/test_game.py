@@ -135,7 +135,8 @@ def test_select_two_undo_one_submit_shows_feedback_and_stores_target(
 
 
 def test_keyboard_shortcuts(page: Any, live_server: Any) -> None:
-    """Enter needs a selection; Backspace/Z undo; Space submits; N is "none"; S skips."""
+    """Enter needs a selection; Backspace/Z undo; Space submits; N is "none"; S skips;
+    Enter on a button focused with the keyboard activates that button."""
     task = start_playing(page, live_server, None)
     posts: list[str] = []
     page.on("request", lambda r: posts.append(r.url) if r.url.endswith("/api/selections") else None)
@@ -155,19 +156,24 @@ def test_keyboard_shortcuts(page: Any, live_server: Any) -> None:
     assert selected_ids(page) == [a]
     spaced, task2 = submit_and_next(page, lambda: page.keyboard.press(" "))
     none, task3 = submit_and_next(page, lambda: page.keyboard.press("n"))
-    skipped, _ = submit_and_next(page, lambda: page.keyboard.press("S"))
+    skipped, task4 = submit_and_next(page, lambda: page.keyboard.press("S"))
+    click_object(page, task4, task4["objects"][0]["id"])
+    page.focus("#none")  # reached with Tab: Enter activates the focused button, not "submit"
+    focused, _ = submit_and_next(page, lambda: page.keyboard.press("Enter"))
 
     assert (spaced["outcome"], spaced["selected"]) == ("selected", [a])
     assert (none["task_id"], none["outcome"], none["selected"]) == (task2["task_id"], "none", [])
     assert (skipped["task_id"], skipped["outcome"]) == (task3["task_id"], "skip")
-    assert page.inner_text("#feedback-you") == "You skipped this one"
-    client_ids = {spaced["client_id"], none["client_id"], skipped["client_id"]}
-    assert len(client_ids) == 3, "every submit gets a fresh client id"
+    assert (focused["task_id"], focused["outcome"]) == (task4["task_id"], "none")
+    assert page.inner_text("#feedback-you") == "You said no object fits"
+    bodies = (spaced, none, skipped, focused)
+    assert len({b["client_id"] for b in bodies}) == 4, "every submit gets a fresh client id"
     rows = stored_selections(live_server, player_of(page)["player_id"])
     assert [(r.task_id, r.outcome) for r in rows] == [
         (task["task_id"], "selected"),
         (task2["task_id"], "none"),
         (task3["task_id"], "skip"),
+        (task4["task_id"], "none"),
     ]
 
 
