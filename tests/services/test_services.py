@@ -8,6 +8,7 @@ import threading
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from backend.services.admin_token import ensure_admin_token, token_matches
 from backend.services.bootstrap import Services, start_services
@@ -105,3 +106,19 @@ def test_identify_keeps_working_during_retrains(services: Services) -> None:
         r.join()
     assert failures == []
     assert len(versions) >= 2
+
+
+def test_current_model_reads_the_active_version(services: Services, tmp_path: Path) -> None:
+    from backend.services.models import NoActiveModelError, current_model
+
+    version, model = current_model(services.settings)
+    assert version == services.registry.version
+    env = services.catalog.environments["fx1"].environment
+    served = services.registry.current
+    assert served is not None
+    np.testing.assert_allclose(
+        model.predict_proba(env, ("red",)), served.model.predict_proba(env, ("red",))
+    )
+    empty = Settings(data_dir=tmp_path / "empty", seed_source="none")
+    with pytest.raises(NoActiveModelError, match="no active model"):
+        current_model(empty)
