@@ -216,12 +216,17 @@ def random_dataset(
         envs[env.name] = env
         meanings = symbol_meanings(env)
         suits = suiting_symbols(meanings)
+        used: set[frozenset[str]] = set()
         for _ in range(descriptions_per_environment):
-            description = (
-                (str(rng.choice(list(symbols))),)
-                if symbols
-                else random_description(rng, env, meanings=meanings, suits=suits)
-            )
+            for _attempt in range(20):  # prefer descriptions not yet used here, as in the paper
+                description = (
+                    (str(rng.choice(list(symbols))),)
+                    if symbols
+                    else random_description(rng, env, meanings=meanings, suits=suits)
+                )
+                if frozenset(description) not in used:
+                    break
+            used.add(frozenset(description))
             selections = simulated_selections(rng, env, description, annotators, meanings=meanings)
             idents.extend(
                 Identification(env.name, description, selected, names[a], True)
