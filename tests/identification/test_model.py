@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -206,3 +207,15 @@ def test_tampered_or_mismatched_model_file_is_refused(fitted, tmp_path) -> None:
     (tmp_path / "truncated.json").write_text(json.dumps(fitted.to_dict())[:-40])
     with pytest.raises(ModelFileError, match="not valid JSON"):
         IdentificationModel.load(tmp_path / "truncated.json")
+
+
+def test_hessian_is_the_same_without_explicit_zeros(dataset) -> None:
+    obj = _objective(dataset.subset(["syn_8", "syn_9"]), "manual", 0.0)
+    obj.design.phi.data[::7] = 0.0  # explicit zeros keep every pair's column pattern
+    sparse_design = dataclasses.replace(obj.design, phi=obj.design.phi.copy())
+    sparse_design.phi.eliminate_zeros()  # now rows of one pair differ: the general path
+    assert sparse_design.phi.nnz < obj.design.phi.nnz
+    beta = np.random.default_rng(2).normal(0, 0.5, obj.design.phi.shape[1])
+    np.testing.assert_allclose(
+        Objective(sparse_design).hessian(beta), obj.hessian(beta), atol=1e-12
+    )
