@@ -17,11 +17,13 @@ pair's description, and per-pair softmax normalisers are segment sums over conti
 
 from __future__ import annotations
 
+import collections
 import functools
 import hashlib
 import itertools
 import json
 import math
+import operator
 import time
 import weakref
 from collections.abc import Sequence
@@ -213,6 +215,9 @@ class Design:
         )
 
 
+_ANSWER = operator.attrgetter("environment", "description", "selected")
+
+
 def compile_design(
     dataset: Dataset, layout: FeatureLayout, lexicon: Lexicon, floor: float = TARGET_FLOOR
 ) -> Design:
@@ -227,25 +232,26 @@ def compile_design(
     pair_of: dict[tuple[int, tuple[str, ...]], int] = {}
     raw_pair: dict[tuple[str, tuple[str, ...]], int] = {}  # before parsing, for speed
     chosen_of: dict[tuple[str, tuple[str, ...]], tuple[int, ...]] = {}
+    # Identical answers (environment, description, selection) are counted once, in C.
+    answers = collections.Counter(map(_ANSWER, dataset.identifications))
     ident_pair: list[int] = []
     ident_chosen: list[tuple[int, ...]] = []
-    for ident in dataset.identifications:
-        key = (ident.environment, ident.description)
+    for env_name, description, selected in answers:
+        key = (env_name, description)
         i = raw_pair.get(key)
         if i is None:
-            desc = parsed.get(ident.description)
+            desc = parsed.get(description)
             if desc is None:
-                desc = parsed[ident.description] = tuple(sorted(lexicon.parse(ident.description)))
-            i = raw_pair[key] = pair_of.setdefault(
-                (env_index[ident.environment], desc), len(pair_of)
-            )
+                desc = parsed[description] = tuple(sorted(lexicon.parse(description)))
+            i = raw_pair[key] = pair_of.setdefault((env_index[env_name], desc), len(pair_of))
         ident_pair.append(i)
-        key = (ident.environment, ident.selected)
+        key = (env_name, selected)
         chosen = chosen_of.get(key)
         if chosen is None:
-            lookup = object_index[env_index[ident.environment]]
-            chosen = chosen_of[key] = tuple(sorted({lookup[o] for o in ident.selected}))
+            lookup = object_index[env_index[env_name]]
+            chosen = chosen_of[key] = tuple(sorted({lookup[o] for o in selected}))
         ident_chosen.append(chosen)
+    weight = np.fromiter(answers.values(), dtype=np.float64, count=len(answers))
     n_selected = np.fromiter(map(len, ident_chosen), dtype=np.int64, count=len(ident_chosen))
     sel_object = np.fromiter(
         itertools.chain.from_iterable(ident_chosen), dtype=np.int64, count=int(n_selected.sum())
@@ -259,24 +265,28 @@ def compile_design(
         pair_environment[i] = e
         pair_description[i] = desc
     ident_pair_arr = np.asarray(ident_pair, dtype=np.int64)
-    count = np.bincount(ident_pair_arr, minlength=n_pairs).astype(np.float64)
+    count = np.bincount(ident_pair_arr, weights=weight, minlength=n_pairs)
     lengths = env_sizes[pair_environment]
     pair_start = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
     n_rows = int(pair_start[-1])
     row_pair = np.repeat(np.arange(n_pairs), lengths)
     row_object = _ragged_arange(lengths)
 
-    # Summed targets: every identification puts `floor` on every object, plus
-    # (selected_mass - floor) on each object it selected (dataset.selected_mass is the one formula).
+    # Summed targets (distinct answers weighted by how often they were given): each puts `floor`
+    # on every object, plus (selected_mass - floor) on each object it selected
+    # (dataset.selected_mass is the one formula).
     k = n_selected.astype(np.float64)
     n_obj = lengths[ident_pair_arr].astype(np.float64)
     mass = selected_mass(n_obj, k, floor)
     sel_rows = pair_start[ident_pair_arr[sel_ident]] + sel_object
     target_sum = count[row_pair] * floor
-    target_sum += np.bincount(sel_rows, weights=mass[sel_ident] - floor, minlength=n_rows)
-    selected_count = np.bincount(sel_rows, minlength=n_rows).astype(np.float64)
+    sel_weight = weight[sel_ident]
+    target_sum += np.bincount(
+        sel_rows, weights=(mass[sel_ident] - floor) * sel_weight, minlength=n_rows
+    )
+    selected_count = np.bincount(sel_rows, weights=sel_weight, minlength=n_rows)
     per_ident = xlogy(k * mass, mass) + xlogy((n_obj - k) * floor, floor)
-    neg_entropy = np.bincount(ident_pair_arr, weights=per_ident, minlength=n_pairs)
+    neg_entropy = np.bincount(ident_pair_arr, weights=per_ident * weight, minlength=n_pairs)
 
     phi = _design_matrix(layout, envs, pair_environment, pair_description, pair_start, symbol_index)
     return Design(
