@@ -157,20 +157,41 @@ def _plane_basis(normal: np.ndarray) -> np.ndarray:
 def fit_table_plane(frame: Frame, params: ExtractionParams = DEFAULT_PARAMS) -> TablePlane | None:
     """The table plane: of the large planes in a subsampled cloud, the one nearest the camera."""
     step = params.ransac_stride
-    vs, us = np.nonzero(frame.valid_depth()[::step, ::step])
+    grid = frame.valid_depth()[::step, ::step]
+    vs, us = np.nonzero(grid)
     vs, us = vs * step, us * step
     points = _camera_rays(frame, us, vs).astype(np.float32) * frame.depth[vs, us, None]
     found = _ransac_plane(points, np.random.default_rng(params.seed), params)
     if found is None:
         return None
     normal, offset, inliers = found
+    top = _table_top_cells(grid, inliers)
+    if top.sum() < 3:
+        return None
     basis = _plane_basis(normal)
-    flat = _transform(points[inliers], basis.T).astype(np.float32)
+    flat = _transform(points[top], basis.T).astype(np.float32)
     hull = cv2.approxPolyDP(cv2.convexHull(flat), params.outline_tolerance, closed=True)
     hull = hull.reshape(-1, 2).astype(np.float64)
     if _signed_area(hull) < 0:
         hull = hull[::-1]
     return TablePlane(normal=normal, offset=offset, outline=hull, basis=basis)
+
+
+def _table_top_cells(grid: np.ndarray, inliers: np.ndarray) -> np.ndarray:
+    """Which plane inliers form the table top: the largest blob of the eroded inlier grid.
+
+    Other surfaces cross the plane too (a robot arm's side beside the table, a leg), each in a
+    band one or two grid cells thin; eroding the grid of inliers removes those bands, so they
+    cannot stretch the table top's outline.
+    """
+    image = np.zeros(grid.shape, dtype=np.uint8)
+    image[grid] = inliers
+    eroded = cv2.erode(image, np.ones((3, 3), np.uint8))
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(eroded, connectivity=4)
+    if count < 2:
+        return np.zeros(inliers.shape, dtype=bool)
+    largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    return (labels == largest)[grid]
 
 
 def _signed_area(polygon: np.ndarray) -> float:

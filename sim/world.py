@@ -7,7 +7,6 @@ seen from the head camera, +y away from the robot, +z up, metres.
 
 from __future__ import annotations
 
-import ctypes
 import hashlib
 import math
 import os
@@ -24,30 +23,32 @@ from sim.scene import Block, Scene
 
 
 def _import_pybullet_quietly() -> ModuleType:
-    """Import pybullet without its "pybullet build time" banner on stdout (it breaks --json)."""
+    """Import pybullet without the "pybullet build time" banner it writes to stderr.
+
+    Commands promise one line on stderr for bad input; the banner would be a second one.
+    """
     if "pybullet" in sys.modules:
         return sys.modules["pybullet"]
-    sys.stdout.flush()
+    sys.stderr.flush()
     try:
-        saved = os.dup(1)
-    except OSError:  # no stdout to protect
+        saved = os.dup(2)
+    except OSError:  # no stderr to keep clean
         import pybullet
 
         return pybullet
     devnull = os.open(os.devnull, os.O_WRONLY)
-    os.dup2(devnull, 1)
+    os.dup2(devnull, 2)
     try:
         import pybullet
-
-        ctypes.CDLL(None).fflush(None)  # the banner sits in C's stdout buffer until flushed
     finally:
-        os.dup2(saved, 1)
+        os.dup2(saved, 2)
         os.close(saved)
         os.close(devnull)
     return pybullet
 
 
 p = _import_pybullet_quietly()
+
 
 #: Density of the wooden blocks, kg/m^3.
 WOOD_DENSITY = 700.0

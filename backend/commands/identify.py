@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -174,5 +173,4 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(answer) if args.json else _table(answer))
         if images:
             _save_image(images[k], observation, answer)
-    sys.stdout.flush()
     return 0
