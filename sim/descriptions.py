@@ -1,0 +1,444 @@
+"""What the lexicon's words mean in a scene, and the seeded procedure that writes its descriptions.
+
+**Ground-truth semantics.** :func:`symbol_degrees` gives, for one scene read by one person (an
+:class:`Interpretation`), a degree in (0, 1] to which each symbol applies to each block. Words are
+contextual, as people use them (paper section IV-A): a block's position, height, slenderness and
+size are first ranked within the scene on a 0..1 scale (0 = the leftmost / lowest / thinnest /
+smallest block, 1 = the other extreme; all 0.5 when the scene shows no real difference), then a
+soft threshold says how far from the extreme a block still counts: ``left`` is
+``sigmoid((threshold - u_x) / softness)``. Positions are as seen from the head camera: ``left`` is
+small x, ``top`` is far from the robot (large y, the top of the image). ``tall``/``short`` read
+the block's height, ``thin``/``wide`` its apparent slenderness (width across the view against its
+apparent height), ``small``/``big`` its apparent size (volume and silhouette). Colour words read
+the block's paint, with a tolerance for near colours (is wood ``yellow``?).
+
+**Descriptions (paper section IV-B-1).** :func:`generate_descriptions` enumerates every set of up
+to four non-contradictory symbols and keeps, for each block, the sets a person could use for it:
+every word applies to the block, or singles it out among the blocks that the other words leave
+(``red right`` for the rightmost red block even if it stands in the middle). Each kept set is
+*minimal* (identifies the block and no smaller subset does), *over-specific* (identifies it, but a
+subset already would) or *ambiguous* (fits other blocks about as well). Each environment gets
+:data:`DESCRIPTIONS_PER_ENVIRONMENT` descriptions (29; 40 for the two large category-5
+environments; 660 in all), spread evenly over its blocks, each drawn with a seeded generator from
+the three kinds (45 % minimal, 25 % over-specific, 30 % ambiguous), shorter sets more likely. A set
+is used at most once per block until that block's sets run out.
+
+The committed data, ``sim/data/descriptions.json``, is exactly :func:`generate_all` (a test checks
+it); regenerate it with ``python -m sim.descriptions``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from backend.identification.lexicon import load_lexicon
+from sim.scene import COLORS, Block, Scene, load_scene, paper_scene_paths
+
+DESCRIPTIONS_PATH = Path(__file__).with_name("data") / "descriptions.json"
+DESCRIPTION_SEED = 2016
+DESCRIPTIONS_PER_ENVIRONMENT = 29
+LARGE_ENVIRONMENT_DESCRIPTIONS = 40  # category 5: two environments with many more objects
+MAX_SYMBOLS = 4
+
+#: The symbols this module gives a meaning to, in lexicon order.
+POSITION_SYMBOLS = ("left", "right", "top", "bottom")
+GEOMETRY_SYMBOLS = ("thin", "wide", "short", "tall", "small", "big")
+COLOUR_SYMBOLS = ("red", "green", "blue", "yellow", "white")
+SYMBOLS = POSITION_SYMBOLS + GEOMETRY_SYMBOLS + COLOUR_SYMBOLS
+OPPOSITES = (("left", "right"), ("top", "bottom"), ("thin", "wide"), ("short", "tall"),
+             ("small", "big"))
+
+#: How much a block of the second colour looks like the first word at full colour tolerance;
+#: an interpretation scales these by its ``colour_tolerance``.
+COLOUR_CONFUSION: dict[tuple[str, str], float] = {
+    ("yellow", "wood"): 0.75,
+    ("white", "wood"): 0.25,
+    ("red", "wood"): 0.10,
+    ("white", "yellow"): 0.15,
+    ("yellow", "white"): 0.12,
+    ("green", "yellow"): 0.06,
+    ("yellow", "green"): 0.05,
+    ("green", "blue"): 0.05,
+    ("blue", "green"): 0.05,
+}
+MIN_DEGREE = 1e-3
+POSITION_MIN_RANGE = 0.04  # metres: closer than this, nobody is "more left" than anyone
+GEOMETRY_MIN_RANGE = float(np.log(1.25))  # a 25 % difference is the least people call "bigger"
+APPARENT_HEIGHT_WEIGHTS = (0.6, 0.6)  # image height ~ 0.6 z + 0.6 depth (camera ~45 deg down)
+
+KIND_SHARES = {"minimal": 0.45, "over-specific": 0.25, "ambiguous": 0.30}
+#: Relative preference for a description's number of symbols, per kind.
+LENGTH_WEIGHTS = {
+    "minimal": {1: 1.0, 2: 0.8, 3: 0.3, 4: 0.1},
+    "over-specific": {1: 0.0, 2: 1.0, 3: 0.8, 4: 0.4},
+    "ambiguous": {1: 1.0, 2: 0.7, 3: 0.3, 4: 0.1},
+}
+#: A block fits "about as well" as the best one if its score is at least this share of the best.
+PLAUSIBLE_RATIO = 0.5
+
+
+@dataclass(frozen=True)
+class Interpretation:
+    """How one person reads the lexicon: thresholds, tolerances and strictness."""
+
+    position_threshold: float = 0.3  # share of the scene's spread that still counts as "left"
+    geometry_threshold: float = 0.3  # the same for tall/short, thin/wide, small/big
+    softness: float = 0.08  # width of the soft threshold (on the 0..1 rank scale)
+    geometry_strictness: float = 1.0  # exponent on geometry degrees (> 1: stricter)
+    colour_tolerance: float = 0.2  # 0: colours must match exactly; 1: near colours count a lot
+
+
+DESCRIBER = Interpretation()
+
+
+@dataclass(frozen=True)
+class Description:
+    """One description of an environment: its symbols and the block its writer meant."""
+
+    id: str
+    environment: str
+    symbols: tuple[str, ...]
+    intended: str
+
+    @property
+    def text(self) -> str:
+        """The symbols separated by spaces."""
+        return " ".join(self.symbols)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON record (without the environment, which keys the list)."""
+        return {"id": self.id, "description": list(self.symbols), "intended": self.intended}
+
+
+# ----------------------------------------------------------------------------- semantics
+
+
+def _sigmoid(x: np.ndarray) -> np.ndarray:
+    return 1.0 / (1.0 + np.exp(-x))
+
+
+def _rank_scale(values: np.ndarray, min_range: float) -> np.ndarray:
+    """Values mapped to 0..1 between the scene's extremes (0.5 everywhere if they hardly differ)."""
+    lo, hi = float(values.min()), float(values.max())
+    if hi - lo < min_range:
+        return np.full(values.shape, 0.5)
+    return (values - lo) / (hi - lo)
+
+
+def _extents(block: Block) -> tuple[float, float]:
+    """The block's footprint extent along x (across the view) and y (depth)."""
+    corners = block.footprint()
+    return float(np.ptp(corners[:, 0])), float(np.ptp(corners[:, 1]))
+
+
+def block_colour_name(block: Block) -> str:
+    """The block's named colour (an ``rgb`` block gets the nearest named colour)."""
+    if block.color is not None:
+        return block.color
+    rgb = np.asarray(block.nominal_rgb)
+    names = list(COLORS)
+    return names[int(np.argmin([np.sum((rgb - np.asarray(COLORS[n])) ** 2) for n in names]))]
+
+
+def scene_measures(scene: Scene) -> dict[str, np.ndarray]:
+    """Each block's raw ground-truth measures (metres, log scales), one array per measure."""
+    extents = np.array([_extents(b) for b in scene.blocks])
+    width, depth = extents[:, 0], extents[:, 1]
+    height = np.array([b.size[2] for b in scene.blocks])
+    apparent_height = APPARENT_HEIGHT_WEIGHTS[0] * height + APPARENT_HEIGHT_WEIGHTS[1] * depth
+    volume = width * depth * height  # footprint box; close enough for a person's judgement
+    return {
+        "x": np.array([b.position[0] for b in scene.blocks]),
+        "y": np.array([b.position[1] for b in scene.blocks]),
+        "log_height": np.log(height),
+        "slenderness": np.log(width) - 0.5 * np.log(apparent_height),
+        "log_size": 0.5 * np.log(volume) + 0.75 * np.log(width * apparent_height),
+    }
+
+
+def scene_ranks(scene: Scene) -> dict[str, np.ndarray]:
+    """The measures ranked within the scene on 0..1: u_x, u_y, u_height, u_width, u_size."""
+    m = scene_measures(scene)
+    return {
+        "u_x": _rank_scale(m["x"], POSITION_MIN_RANGE),
+        "u_y": _rank_scale(m["y"], POSITION_MIN_RANGE),
+        "u_height": _rank_scale(m["log_height"], GEOMETRY_MIN_RANGE),
+        "u_width": _rank_scale(m["slenderness"], GEOMETRY_MIN_RANGE),
+        "u_size": _rank_scale(m["log_size"], GEOMETRY_MIN_RANGE),
+    }
+
+
+def colour_degrees(colours: list[str], tolerance: float) -> np.ndarray:
+    """Degree of each colour word (rows, :data:`COLOUR_SYMBOLS`) for each block colour (columns)."""
+    out = np.full((len(COLOUR_SYMBOLS), len(colours)), MIN_DEGREE)
+    for i, word in enumerate(COLOUR_SYMBOLS):
+        for j, colour in enumerate(colours):
+            if colour == word:
+                out[i, j] = 1.0
+            else:
+                out[i, j] = max(MIN_DEGREE, COLOUR_CONFUSION.get((word, colour), 0.0) * tolerance)
+    return out
+
+
+def degrees_from_ranks(
+    ranks: dict[str, np.ndarray], colours: list[str], reading: Interpretation = DESCRIBER
+) -> np.ndarray:
+    """Degrees (len(SYMBOLS), n_blocks) from within-scene ranks, block colours and a reading."""
+    s = reading.softness
+
+    def low(u: np.ndarray, threshold: float) -> np.ndarray:
+        return _sigmoid((threshold - u) / s)
+
+    def high(u: np.ndarray, threshold: float) -> np.ndarray:
+        return _sigmoid((u - 1.0 + threshold) / s)
+
+    tp, tg = reading.position_threshold, reading.geometry_threshold
+    position = [low(ranks["u_x"], tp), high(ranks["u_x"], tp), high(ranks["u_y"], tp),
+                low(ranks["u_y"], tp)]
+    geometry = [low(ranks["u_width"], tg), high(ranks["u_width"], tg), low(ranks["u_height"], tg),
+                high(ranks["u_height"], tg), low(ranks["u_size"], tg), high(ranks["u_size"], tg)]
+    geometry_rows = np.asarray(geometry) ** reading.geometry_strictness
+    rows = np.vstack([np.asarray(position), geometry_rows,
+                      colour_degrees(colours, reading.colour_tolerance)])
+    return np.clip(rows, MIN_DEGREE, 1.0)
+
+
+def symbol_degrees(scene: Scene, reading: Interpretation = DESCRIBER) -> np.ndarray:
+    """How much each symbol (rows, :data:`SYMBOLS` order) applies to each block (columns)."""
+    colours = [block_colour_name(b) for b in scene.blocks]
+    return degrees_from_ranks(scene_ranks(scene), colours, reading)
+
+
+def description_scores(degrees: np.ndarray, symbols: tuple[str, ...]) -> np.ndarray:
+    """Each block's fit to a description: the product of its symbols' degrees."""
+    rows = [SYMBOLS.index(s) for s in symbols]
+    return np.prod(degrees[rows], axis=0)
+
+
+# ----------------------------------------------------------------------------- enumeration
+
+
+def candidate_symbol_sets(max_symbols: int = MAX_SYMBOLS) -> list[tuple[str, ...]]:
+    """Every set of 1..max_symbols symbols with no two opposites, in lexicon order."""
+    opposite = {frozenset(p) for p in OPPOSITES}
+    out = []
+    for k in range(1, max_symbols + 1):
+        for combo in itertools.combinations(SYMBOLS, k):
+            if not any(frozenset(p) in opposite for p in itertools.combinations(combo, 2)):
+                out.append(combo)
+    return out
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A symbol set usable for one block, with its kind."""
+
+    symbols: tuple[str, ...]
+    block: int
+    kind: str
+
+
+def _plausible(scores: np.ndarray) -> np.ndarray:
+    """Blocks (last axis) whose score is within :data:`PLAUSIBLE_RATIO` of the best."""
+    return scores >= PLAUSIBLE_RATIO * scores.max(axis=-1, keepdims=True)
+
+
+def _word_fits(degrees_s: np.ndarray, block: int, competitors: np.ndarray, graded: bool) -> bool:
+    """A word fits a block if it applies outright or (a graded word) singles it out among the
+    competitors, as ``right`` does for the rightmost red block in ``red right``."""
+    if degrees_s[block] >= 0.5:
+        return True
+    if not graded:
+        return False
+    others = degrees_s[competitors & (np.arange(degrees_s.size) != block)]
+    return others.size > 0 and degrees_s[block] >= 2.0 * others.max() and degrees_s[block] >= 0.02
+
+
+def classify_candidates(degrees: np.ndarray, sets: list[tuple[str, ...]]) -> list[Candidate]:
+    """Every (set, block) pair a person could use, classified minimal/over-specific/ambiguous."""
+    n_blocks = degrees.shape[1]
+    log_deg = np.log(degrees)
+    indicator = np.zeros((len(sets), len(SYMBOLS)))
+    for k, combo in enumerate(sets):
+        indicator[k, [SYMBOLS.index(s) for s in combo]] = 1.0
+    scores = np.exp(indicator @ log_deg)  # (n_sets, n_blocks), vectorised products
+    plausible = _plausible(scores)
+    index = {combo: k for k, combo in enumerate(sets)}
+    unique_for = {
+        k: int(np.argmax(plausible[k])) for k in range(len(sets)) if plausible[k].sum() == 1
+    }
+    out = []
+    for k, combo in enumerate(sets):
+        for block in np.nonzero(plausible[k])[0]:
+            block = int(block)
+            if not _all_words_fit(degrees, combo, block, plausible, index, n_blocks):
+                continue
+            out.append(Candidate(combo, block, _kind(combo, block, k, unique_for, index)))
+    return out
+
+
+def _all_words_fit(
+    degrees: np.ndarray, combo: tuple[str, ...], block: int, plausible: np.ndarray,
+    index: dict[tuple[str, ...], int], n_blocks: int,
+) -> bool:
+    for s in combo:
+        rest = tuple(w for w in combo if w != s)
+        competitors = plausible[index[rest]] if rest else np.ones(n_blocks, dtype=bool)
+        graded = s not in COLOUR_SYMBOLS
+        if not _word_fits(degrees[SYMBOLS.index(s)], block, competitors, graded):
+            return False
+    return True
+
+
+def _kind(combo: tuple[str, ...], block: int, k: int, unique_for: dict[int, int],
+          index: dict[tuple[str, ...], int]) -> str:
+    if unique_for.get(k) != block:
+        return "ambiguous"
+    for r in range(1, len(combo)):
+        for sub in itertools.combinations(combo, r):
+            if unique_for.get(index[sub]) == block:
+                return "over-specific"
+    return "minimal"
+
+
+# ----------------------------------------------------------------------------- sampling
+
+
+def description_count(scene: Scene) -> int:
+    """How many descriptions an environment gets (more for the large category-5 ones)."""
+    return LARGE_ENVIRONMENT_DESCRIPTIONS if scene.category == 5 else DESCRIPTIONS_PER_ENVIRONMENT
+
+
+def _rng(seed: int, name: str) -> np.random.Generator:
+    return np.random.default_rng([seed, zlib.crc32(name.encode())])
+
+
+def _quotas(n_blocks: int, total: int, rng: np.random.Generator) -> np.ndarray:
+    quotas = np.full(n_blocks, total // n_blocks)
+    quotas[rng.permutation(n_blocks)[: total % n_blocks]] += 1
+    return quotas
+
+
+def _draw(pool: list[Candidate], kind: str, rng: np.random.Generator) -> Candidate:
+    weights = np.array([LENGTH_WEIGHTS[kind].get(len(c.symbols), 0.05) for c in pool]) + 1e-3
+    return pool[int(rng.choice(len(pool), p=weights / weights.sum()))]
+
+
+def _pick_for_block(candidates: list[Candidate], quota: int,
+                    rng: np.random.Generator) -> list[Candidate]:
+    unused = {kind: [c for c in candidates if c.kind == kind] for kind in KIND_SHARES}
+    used: dict[str, list[Candidate]] = {kind: [] for kind in KIND_SHARES}
+    kinds, shares = list(KIND_SHARES), np.array(list(KIND_SHARES.values()))
+    picked = []
+    for _ in range(quota):
+        available = np.array([bool(unused[k] or used[k]) for k in kinds])
+        p = shares * available
+        kind = kinds[int(rng.choice(len(kinds), p=p / p.sum()))]
+        pool = unused[kind] or used[kind]  # repeat a set only when the kind has no new one
+        choice = _draw(pool, kind, rng)
+        if pool is unused[kind]:
+            unused[kind].remove(choice)
+            used[kind].append(choice)
+        picked.append(choice)
+    return picked
+
+
+def generate_descriptions(scene: Scene, seed: int = DESCRIPTION_SEED,
+                          count: int | None = None) -> list[Description]:
+    """The seeded descriptions of one scene, several per block, ids ``<scene>-d01`` ..."""
+    name = scene.name or "scene"
+    rng = _rng(seed, name)
+    degrees = symbol_degrees(scene, DESCRIBER)
+    candidates = classify_candidates(degrees, candidate_symbol_sets())
+    total = description_count(scene) if count is None else count
+    quotas = _quotas(len(scene.blocks), total, rng)
+    picked: list[Candidate] = []
+    for block, quota in enumerate(quotas):
+        mine = [c for c in candidates if c.block == block]
+        if not mine:
+            raise ValueError(f"{name}: block {scene.blocks[block].id!r} has no usable description")
+        picked += _pick_for_block(mine, int(quota), rng)
+    order = rng.permutation(len(picked))
+    return [
+        Description(f"{name}-d{i + 1:02d}", name, picked[j].symbols,
+                    scene.blocks[picked[j].block].id)
+        for i, j in enumerate(order)
+    ]
+
+
+def generate_all(seed: int = DESCRIPTION_SEED) -> dict[str, list[Description]]:
+    """Descriptions of all 22 paper environments, by environment name."""
+    out = {}
+    for path in paper_scene_paths():
+        scene = load_scene(path)
+        out[scene.name or path.stem] = generate_descriptions(scene, seed)
+    return out
+
+
+def descriptions_to_json(descriptions: dict[str, list[Description]],
+                         seed: int = DESCRIPTION_SEED) -> dict[str, Any]:
+    """The committed file's content."""
+    return {
+        "synthetic": True,
+        "generator": "sim.descriptions",
+        "seed": seed,
+        "environments": {n: [d.to_dict() for d in ds] for n, ds in descriptions.items()},
+    }
+
+
+def descriptions_text(descriptions: dict[str, list[Description]],
+                      seed: int = DESCRIPTION_SEED) -> str:
+    """The committed file's text: valid JSON with one description per line."""
+    data = descriptions_to_json(descriptions, seed)
+    head = {k: v for k, v in data.items() if k != "environments"}
+    lines = ["{" + json.dumps(head)[1:-1] + ', "environments": {']
+    envs = list(data["environments"].items())
+    for i, (name, records) in enumerate(envs):
+        lines.append(f" {json.dumps(name)}: [")
+        lines += [f"  {json.dumps(r)}," for r in records[:-1]] + [f"  {json.dumps(records[-1])}"]
+        lines.append(" ]," if i < len(envs) - 1 else " ]")
+    return "\n".join([*lines, "}}"]) + "\n"
+
+
+def load_descriptions(path: Path = DESCRIPTIONS_PATH) -> dict[str, list[Description]]:
+    """The committed descriptions, validated against the lexicon, by environment name."""
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ValueError(f"{path} does not exist; run `python -m sim.descriptions`") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path} is not valid JSON: {exc}") from None
+    lexicon = load_lexicon()
+    environments = data.get("environments") if isinstance(data, dict) else None
+    if not isinstance(environments, dict):
+        raise ValueError(f"{path}: expected an object with an 'environments' mapping")
+    out: dict[str, list[Description]] = {}
+    for name, records in environments.items():
+        out[name] = [_parse_record(name, r, lexicon, path) for r in records]
+    return out
+
+
+def _parse_record(name: str, record: Any, lexicon: Any, path: Path) -> Description:
+    try:
+        symbols = lexicon.parse(record["description"])
+        return Description(str(record["id"]), name, symbols, str(record["intended"]))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{path}: {name}: bad description record {record!r:.120}: {exc}") from None
+
+
+def write_descriptions(path: Path = DESCRIPTIONS_PATH, seed: int = DESCRIPTION_SEED) -> Path:
+    """Regenerate the committed descriptions file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(descriptions_text(generate_all(seed), seed), encoding="utf-8")
+    return path
+
+
+if __name__ == "__main__":
+    print(f"wrote {write_descriptions()}")
