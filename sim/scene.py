@@ -1,7 +1,8 @@
 """The scene format: a JSON contract for block worlds (see README, "Scene format").
 
 A scene is ``{"name": str?, "category": int?, "blocks": [block, ...]}`` and a block is
-``{"id": str, "color": str | "rgb": [r, g, b], "size": [sx, sy, sz], "position": [x, y], "yaw": deg}``
+``{"id": str, "color": str | "rgb": [r, g, b], "size": [sx, sy, sz], "position": [x, y],
+"yaw": deg}``
 in the table frame: origin at the centre of the table top, +x to the right as seen from the
 robot's head camera, +y away from the robot, +z up, metres. ``size`` is the block's extent along
 x, y, z before the yaw; blocks rest on the table.
@@ -135,13 +136,16 @@ def _parse_block(raw: Any, index: int, ws: Workspace) -> Block:
     block_id = raw.get("id")
     if not isinstance(block_id, str) or not _ID.match(block_id):
         raise SceneError(
-            f"block #{index}: 'id' must be a string of 1-32 letters, digits, '_' or '-', got {block_id!r}"
+            f"block #{index}: 'id' must be a string of 1-32 letters, digits, '_' or '-', "
+            f"got {block_id!r}"
         )
     name = f"block {block_id!r}"
     known = {"id", "color", "rgb", "size", "position", "yaw"}
     unknown = sorted(set(raw) - known)
     if unknown:
-        raise SceneError(f"{name}: unknown field(s) {', '.join(unknown)}; allowed: {', '.join(sorted(known))}")
+        raise SceneError(
+            f"{name}: unknown field(s) {', '.join(unknown)}; allowed: {', '.join(sorted(known))}"
+        )
     for key in ("size", "position"):
         if key not in raw:
             raise SceneError(f"{name}: missing field {key!r}")
@@ -150,13 +154,16 @@ def _parse_block(raw: Any, index: int, ws: Workspace) -> Block:
     for axis, extent in zip("xyz", size, strict=True):
         if not ws.min_size <= extent <= ws.max_size:
             raise SceneError(
-                f"{name}: size along {axis} is {extent} m; it must be in [{ws.min_size}, {ws.max_size}] m"
+                f"{name}: size along {axis} is {extent} m; "
+                f"it must be in [{ws.min_size}, {ws.max_size}] m"
             )
     position = _vector(raw["position"], 2, f"{name}: 'position'")
     yaw = _number(raw.get("yaw", 0.0), f"{name}: 'yaw'")
     block = Block(block_id, size, position, yaw, color, rgb)  # type: ignore[arg-type]
     corners = block.footprint()
-    if np.any(np.abs(corners[:, 0]) > ws.half_x + 1e-9) or np.any(np.abs(corners[:, 1]) > ws.half_y + 1e-9):
+    if np.any(np.abs(corners[:, 0]) > ws.half_x + 1e-9) or np.any(
+        np.abs(corners[:, 1]) > ws.half_y + 1e-9
+    ):
         raise SceneError(
             f"{name}: lies outside the workspace |x| <= {ws.half_x} m, |y| <= {ws.half_y} m "
             f"(its footprint spans x {corners[:, 0].min():.3f}..{corners[:, 0].max():.3f}, "
@@ -165,7 +172,9 @@ def _parse_block(raw: Any, index: int, ws: Workspace) -> Block:
     return block
 
 
-def _parse_color(raw: dict[str, Any], name: str) -> tuple[str | None, tuple[float, float, float] | None]:
+def _parse_color(
+    raw: dict[str, Any], name: str
+) -> tuple[str | None, tuple[float, float, float] | None]:
     if "color" in raw and "rgb" in raw:
         raise SceneError(f"{name}: give either 'color' or 'rgb', not both")
     if "rgb" in raw:
@@ -196,10 +205,14 @@ def _overlap(a: np.ndarray, b: np.ndarray) -> bool:
 def parse_scene(data: Any, workspace: Workspace = WORKSPACE) -> Scene:
     """Validate a decoded JSON scene and return it as a :class:`Scene`."""
     if not isinstance(data, dict):
-        raise SceneError(f"a scene must be a JSON object with a 'blocks' list, got {type(data).__name__}")
+        raise SceneError(
+            f"a scene must be a JSON object with a 'blocks' list, got {type(data).__name__}"
+        )
     unknown = sorted(set(data) - {"name", "category", "blocks"})
     if unknown:
-        raise SceneError(f"scene: unknown field(s) {', '.join(unknown)}; allowed: blocks, category, name")
+        raise SceneError(
+            f"scene: unknown field(s) {', '.join(unknown)}; allowed: blocks, category, name"
+        )
     name = data.get("name")
     if name is not None and (not isinstance(name, str) or not _ID.match(name)):
         raise SceneError(f"scene: 'name' must be 1-32 letters, digits, '_' or '-', got {name!r}")
