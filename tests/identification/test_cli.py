@@ -60,3 +60,13 @@ def test_bad_input_exits_2_with_one_line(tmp_path, capsys) -> None:
     assert main(["evaluate", "--data", str(tmp_path / "bad.json")]) == 2
     err = capsys.readouterr().err
     assert "missing environment" in err and len(err.strip().splitlines()) == 1
+
+
+def test_benchmark_scale_measurement_reports_its_figures() -> None:
+    from backend.bench.model import measure_scale
+
+    figures = measure_scale(3, ("newton", "lbfgs"))
+    assert figures["identifications"] == 3 * 30 * 10
+    assert figures["fit_newton_converged"] and figures["fit_lbfgs_converged"]
+    assert 0 < figures["distinct_pairs"] <= 3 * 30
+    assert figures["peak_rss_after_lbfgs_mb"] >= figures["rss_before_fit_mb"] > 0
