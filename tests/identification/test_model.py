@@ -219,3 +219,27 @@ def test_hessian_is_the_same_without_explicit_zeros(dataset) -> None:
     np.testing.assert_allclose(
         Objective(sparse_design).hessian(beta), obj.hessian(beta), atol=1e-12
     )
+
+
+def test_a_user_extended_lexicon_trains_and_round_trips(dataset, tmp_path) -> None:
+    lines = [f'{s} = "{g}"' for s, g in load_lexicon().groups.items()] + ['dark = "lightness"']
+    (tmp_path / "lexicon.toml").write_text("[symbols]\n" + "\n".join(lines) + "\n")
+    lexicon = load_lexicon(tmp_path / "lexicon.toml")
+    env = dataset.environments["syn_0"]
+    darkest = env.object_ids[int(np.argmin(env.column("lightness")))]
+    idents = [
+        *dataset.identifications,
+        *[
+            Identification(name, ("dark",), (e.object_ids[int(np.argmin(e.column("lightness")))],))
+            for name, e in dataset.environments.items()
+            for _ in range(5)
+        ],
+    ]
+    model = IdentificationModel(lexicon=lexicon).fit(Dataset(dataset.environments, idents))
+    assert model.symbol_groups_["dark"] == ("lightness",)
+    assert env.object_ids[int(np.argmax(model.predict_proba(env, "dark")))] == darkest
+    model.save(tmp_path / "m.json")
+    loaded = IdentificationModel.load(tmp_path / "m.json")
+    np.testing.assert_array_equal(
+        loaded.predict_proba(env, "dark"), model.predict_proba(env, "dark")
+    )
