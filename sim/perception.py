@@ -128,10 +128,12 @@ def _ransac_plane(
     keep = lengths > 1e-9
     normals = normals[keep] / lengths[keep, None]
     offsets = -np.einsum("kd,kd->k", normals, samples[keep, 0])
+    # Hypotheses are scored on every 4th point; the winner is refined on all of them.
+    scored = points[::4]
     counts = np.count_nonzero(
-        np.abs(_transform(points, normals.T) + offsets) < params.plane_threshold, axis=0
+        np.abs(_transform(scored, normals.T) + offsets) < params.plane_threshold, axis=0
     )
-    supported = np.nonzero(counts >= params.min_plane_fraction * points.shape[0])[0]
+    supported = np.nonzero(counts >= params.min_plane_fraction * scored.shape[0])[0]
     if supported.size == 0:
         return None
     best = supported[np.argmin(np.abs(offsets[supported]))]
@@ -232,8 +234,8 @@ def _neighbour_edges(
     shape: tuple[int, int], us: np.ndarray, vs: np.ndarray, points: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pairs of 8-neighbouring pixels (indices into us/vs) and their points' squared distances."""
-    index = np.full(shape, -1, dtype=np.int64)
-    index[vs, us] = np.arange(us.size)
+    index = np.full(shape, -1, dtype=np.int32)
+    index[vs, us] = np.arange(us.size, dtype=np.int32)
     sources, targets = [], []
     for dv, du in ((0, 1), (1, 0), (1, 1), (1, -1)):
         nv, nu = vs + dv, us + du
