@@ -76,8 +76,8 @@ def _wait_until_healthy(url: str, thread: threading.Thread) -> None:
 def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     """The real app on a free loopback port, seeded with the backend's small fixture bundle."""
     import uvicorn
-    from backend.api.main import create_app
 
+    from backend.api.main import create_app
     from backend.settings import Settings
 
     data_dir = tmp_path_factory.mktemp("browser-data")
@@ -103,9 +103,13 @@ def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer
         thread.join(timeout=15)
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def browser() -> Iterator[Any]:
-    """Headless Debian Chromium; the tests skip (saying why) only where it is not installed."""
+    """Headless Debian Chromium; the tests skip (saying why) only where it is not installed.
+
+    Module scope: Playwright's sync API runs an event loop on the main thread while it is
+    open, so it must be closed before other test folders start their own.
+    """
     if not CHROMIUM.exists():
         pytest.skip(
             f"{CHROMIUM} is missing: install Debian's chromium package "
