@@ -59,8 +59,10 @@ def test_retrain_changes_the_model_version(
     page.screenshot(path=str(screenshot_dir / "admin.png"), full_page=True)
 
 
-def test_export_downloads_with_the_token(page: Any, live_server: Any, tmp_path: Path) -> None:
-    """The JSON Lines link downloads every selection (the bearer token goes in the header)."""
+def test_export_then_import_the_same_file_skips_every_row(
+    page: Any, live_server: Any, tmp_path: Path
+) -> None:
+    """JSON Lines export downloads every selection; importing it again adds none."""
     sign_in(page, live_server, live_server.settings.admin_token)
     page.wait_for_selector("#dashboard:not([hidden])")
     with page.expect_download() as download:
@@ -70,3 +72,12 @@ def test_export_downloads_with_the_token(page: Any, live_server: Any, tmp_path: 
     lines = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
     assert lines, "the fixture's synthetic selections are exported"
     assert all("client_id" in row for row in lines)
+
+    page.set_input_files("#import-file", str(path))
+    with page.expect_response(lambda r: r.url.endswith("/api/admin/import")) as answer:
+        page.click("#import-button")
+    assert answer.value.status == 200
+    page.wait_for_selector("#import-result:has-text('skipped')")
+    assert page.inner_text("#import-result") == (
+        f"Imported 0 selection(s); skipped {len(lines)} already present."
+    )
