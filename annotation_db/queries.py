@@ -335,4 +335,3 @@ def description_counts(session: Session) -> list[dict[str, Any]]:
         }
         for tid, env, text, h, s, k in rows
     ]
-

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -45,8 +46,30 @@ def make_session_factory(engine: Engine) -> sessionmaker[Session]:
     return sessionmaker(engine, expire_on_commit=False)
 
 
+_SQLITE_WRITERS: dict[str, threading.RLock] = {}
+_SQLITE_WRITERS_LOCK = threading.Lock()
+
+
+@contextmanager
+def writer_turn(factory: sessionmaker[Session]) -> Iterator[None]:
+    """On SQLite, let one thread of this process write at a time; elsewhere, do nothing.
+
+    Only for speed: SQLite allows one writer, and threads that collide wait in its busy
+    handler's sleeps (up to 100 ms each). Correctness never rests on this lock.
+    """
+    bind = factory.kw.get("bind")
+    if bind is None or bind.dialect.name != "sqlite":
+        yield
+        return
+    key = str(bind.url)
+    with _SQLITE_WRITERS_LOCK:
+        lock = _SQLITE_WRITERS.setdefault(key, threading.RLock())
+    with lock:
+        yield
+
+
 @contextmanager
 def transaction(factory: sessionmaker[Session]) -> Iterator[Session]:
     """A session that commits on success and rolls back (storing nothing) on any error."""
-    with factory() as session, session.begin():
+    with writer_turn(factory), factory() as session, session.begin():
         yield session

@@ -48,6 +48,10 @@ class Settings(BaseSettings):
     auto_retrain_every: int = Field(
         0, ge=0, description="retrain after this many new human selections (0: never automatically)"
     )
+    identify_cache_size: int = Field(
+        4096, ge=0, description="answers of /identify on stored environments kept in memory "
+        "per model version (0: compute every time)"
+    )
     cors_origins: list[str] = Field(
         default_factory=list, description="origins allowed by CORS (none: closed, the default)"
     )

@@ -17,6 +17,7 @@ from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from backend.api import errors
+from backend.api.deps import TokenCache
 from backend.api.limits import BodySizeLimit, RateLimiter
 from backend.api.routes import (
     admin,
@@ -29,6 +30,7 @@ from backend.api.routes import (
     selections,
     tasks,
 )
+from backend.api.routes.identify import AnswerCache
 from backend.api.routes.pages import FRONTEND_DIR
 from backend.services.bootstrap import Services, start_services
 from backend.settings import Settings, get_settings
@@ -107,6 +109,8 @@ def create_app(
     )
     app.state.submit_limiter = RateLimiter(settings.submit_rate_per_minute)
     app.state.player_limiter = RateLimiter(PLAYERS_PER_MINUTE_PER_CLIENT)
+    app.state.token_cache = TokenCache()
+    app.state.identify_cache = AnswerCache(settings.identify_cache_size)
     app.add_exception_handler(RequestValidationError, _on_validation_error)
     app.add_exception_handler(StarletteHTTPException, _on_http_error)
     for module in ROUTERS:

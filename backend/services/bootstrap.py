@@ -16,6 +16,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from annotation_db.migrate import upgrade
 from annotation_db.queries import count_selections, environment_count
 from annotation_db.session import make_engine, make_session_factory
+from annotation_db.writer import SelectionWriter
 from backend.services.admin_token import ensure_admin_token, token_path
 from backend.services.assignment import DisagreementCache
 from backend.services.catalog import Catalog
@@ -39,6 +40,7 @@ class Services:
     retrainer: Retrainer
     disagreement: DisagreementCache
     admin_token: str
+    writer: SelectionWriter
 
     def reload_catalog(self) -> None:
         """Re-read environments and tasks (after seeding or an import)."""
@@ -46,6 +48,7 @@ class Services:
 
     def close(self) -> None:
         """Let running jobs finish briefly and release database connections."""
+        self.writer.close()
         self.retrainer.wait_idle(timeout=5.0)
         self.engine.dispose()
 
@@ -101,4 +104,5 @@ def start_services(settings: Settings, say: Say = print) -> Services:
         retrainer=retrainer,
         disagreement=DisagreementCache(),
         admin_token=token,
+        writer=SelectionWriter(factory),
     )

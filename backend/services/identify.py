@@ -43,18 +43,20 @@ class RankedObject:
 def score_objects(
     served: ServedModel, env: Environment, symbols: tuple[str, ...]
 ) -> list[RankedObject]:
-    """Every object of ``env`` in its order, with P(o | D; E) and per-symbol contributions."""
-    probabilities = served.model.predict_proba(env, symbols)
+    """Every object of ``env`` in its order, with P(o | D; E) and per-symbol contributions.
+
+    The probabilities are the softmax of the summed contributions (one pass over the model).
+    """
     contributions = served.model.explain(env, symbols)
-    ranked = [
-        RankedObject(
-            id=oid,
-            probability=float(probabilities[i]),
-            contributions={s: float(contributions[s][i]) for s in symbols},
-        )
+    per_symbol = np.array([contributions[s] for s in symbols])  # (n_symbols, n_objects)
+    scores = per_symbol.sum(axis=0)
+    e = np.exp(scores - scores.max())
+    probabilities = (e / e.sum()).tolist()
+    table = per_symbol.T.tolist()
+    return [
+        RankedObject(oid, probabilities[i], dict(zip(symbols, table[i], strict=True)))
         for i, oid in enumerate(env.object_ids)
     ]
-    return ranked
 
 
 # ----------------------------------------------------------------------------- scenes

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import asyncio
+
 import numpy as np
 from fastapi import APIRouter, HTTPException, Request, Response, status
 
-from annotation_db.queries import NewSelection, append_selection, player_done_count
+from annotation_db.queries import NewSelection
 from backend.api import errors
-from backend.api.deps import PlayerDep, ServicesDep, SessionDep
+from backend.api.deps import PlayerIdDep
 from backend.api.routes.tasks import progress
 from backend.api.schemas import ModelGuess, SelectionCreate, SelectionOut
 from backend.services.agreement import jaccard
@@ -59,39 +61,38 @@ def _rate_limit(request: Request, player_id: str) -> None:
     status_code=status.HTTP_201_CREATED,
     responses={200: {"model": SelectionOut, "description": "a repeat of a stored client_id"}},
 )
-def submit_selection(
-    body: SelectionCreate,
-    request: Request,
-    response: Response,
-    services: ServicesDep,
-    session: SessionDep,
-    player: PlayerDep,
+async def submit_selection(
+    body: SelectionCreate, request: Request, response: Response, player_id: PlayerIdDep
 ) -> SelectionOut:
-    """Append the player's answer; a repeated client_id returns the first one (200)."""
+    """Append the player's answer; a repeated client_id returns the first one (200).
+
+    Validation and the model's guess run in memory; the row is stored by the group-commit
+    writer and acknowledged only once committed.
+    """
+    services: Services = request.app.state.services
     task = services.catalog.tasks.get(body.task_id)
     if task is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, errors.TASK_NOT_FOUND)
     _check_objects(services, task, body.selected)
-    _rate_limit(request, player.id)
+    _rate_limit(request, player_id)
     selected = tuple(dict.fromkeys(body.selected))  # drop repeats, keep click order
     gold = None
     if task.is_gold and task.gold_answer and body.outcome == "selected":
         gold = jaccard(frozenset(selected), frozenset(task.gold_answer))
-    row, duplicate = append_selection(
-        services.factory,
-        NewSelection(player.id, task.id, body.outcome, selected, body.client_id, False, gold),
-    )
-    if duplicate and row.player_id != player.id:
+    new = NewSelection(player_id, task.id, body.outcome, selected, body.client_id, False, gold)
+    stored = await asyncio.wrap_future(services.writer.submit(new))
+    if stored.duplicate and stored.player_id != player_id:
         raise HTTPException(status.HTTP_409_CONFLICT, errors.CLIENT_ID_CONFLICT)
-    if duplicate:
+    if stored.duplicate:
         response.status_code = status.HTTP_200_OK
-        task = services.catalog.tasks[row.task_id]
+        task = services.catalog.tasks[stored.task_id]
     elif body.outcome != "skip":
         services.retrainer.selection_added()
-    done = player_done_count(session, player.id)
     return SelectionOut(
-        selection_id=row.id,
-        duplicate=duplicate,
+        selection_id=stored.selection_id,
+        duplicate=stored.duplicate,
         model_guess=_model_guess(services, task),
-        progress=progress(done, len(services.catalog.tasks), services.settings.player_goal),
+        progress=progress(
+            stored.player_done, len(services.catalog.tasks), services.settings.player_goal
+        ),
     )

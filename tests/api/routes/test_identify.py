@@ -9,6 +9,7 @@ import numpy as np
 from fastapi.testclient import TestClient
 
 from backend.api import errors
+from backend.api.schemas import IdentifyResponse
 from backend.identification.lexicon import load_lexicon
 from backend.services.bootstrap import Services
 
@@ -27,6 +28,7 @@ def test_stored_environment_gives_probabilities_contributions_and_version(
     )
     assert response.status_code == 200
     body = response.json()
+    IdentifyResponse.model_validate(body)  # the documented response model
     env = services.catalog.environments["fx1"].environment
     assert [o["id"] for o in body["objects"]] == list(env.object_ids)
     probabilities = np.array([o["probability"] for o in body["objects"]])

@@ -1,0 +1,224 @@
+"""HTTP API under load: /identify vs a trivial endpoint (wrk, 32 connections), and submits.
+
+Starts the real app under uvicorn (uvloop + httptools when installed) in a subprocess on a free
+loopback port with a temporary SQLite store, and drives it with Debian's ``wrk``. Figures:
+requests/s, p50 and p99 latency of ``POST /identify`` (stored environment) and of a trivial
+async POST of the same server, their ratio (target >= 0.7, p99 < 15 ms); submit-selection
+throughput (target >= 1,000/s) with every acknowledged selection stored exactly once.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.request
+from pathlib import Path
+from typing import Any
+
+CONNECTIONS = 32
+
+_REPORT_LUA = """
+done = function(summary, latency, requests)
+  io.write(string.format("P50 %d\\nP99 %d\\nRPS %f\\nN %d\\nERR %d\\n",
+    latency:percentile(50), latency:percentile(99),
+    summary.requests / (summary.duration / 1e6), summary.requests,
+    summary.errors.status + summary.errors.connect + summary.errors.read
+    + summary.errors.write + summary.errors.timeout))
+end
+"""
+
+_POST_LUA = (
+    """
+wrk.method = "POST"
+wrk.body = [[{body}]]
+wrk.headers["Content-Type"] = "application/json"
+"""
+    + _REPORT_LUA
+)
+
+_SUBMIT_LUA = """
+counter = 0
+thread_id = 0
+created = 0
+local threads = {{}}
+setup = function(thread)
+  thread:set("thread_id", #threads + 1)
+  table.insert(threads, thread)
+end
+request = function()
+  counter = counter + 1
+  local body = string.format(
+    '{{"task_id": {task_id}, "outcome": "selected", "selected": ["a"], '
+    .. '"client_id": "bench-%d-%d"}}', thread_id, counter)
+  return wrk.format("POST", "/api/selections",
+    {{["Content-Type"] = "application/json", ["X-Player-Token"] = "{token}"}}, body)
+end
+response = function(status, headers, body)
+  if status == 201 then created = created + 1 end
+end
+done = function(summary, latency, requests)
+  local total = 0
+  for _, t in ipairs(threads) do total = total + t:get("created") end
+  io.write(string.format("P50 %d\\nP99 %d\\nRPS %f\\nN %d\\nCREATED %d\\nERR %d\\n",
+    latency:percentile(50), latency:percentile(99),
+    summary.requests / (summary.duration / 1e6), summary.requests, total,
+    summary.errors.status + summary.errors.connect + summary.errors.read
+    + summary.errors.write + summary.errors.timeout))
+end
+"""
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _request(
+    url: str, body: dict[str, Any] | None = None, headers: dict[str, str] | None = None
+) -> Any:
+    data = json.dumps(body).encode() if body is not None else None
+    request = urllib.request.Request(
+        url, data=data, headers={"Content-Type": "application/json", **(headers or {})}
+    )
+    with urllib.request.urlopen(request, timeout=10) as response:
+        return json.loads(response.read())
+
+
+def _start_server(
+    data_dir: Path, port: int, seed_source: str, cache_size: int
+) -> subprocess.Popen[bytes]:
+    log = open(data_dir / "server.log", "ab")  # noqa: SIM115 (the server process owns it)
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "backend.bench._api_server",
+            str(data_dir),
+            str(port),
+            seed_source,
+            str(cache_size),
+        ],
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )
+    deadline = time.monotonic() + 600  # first start seeds and trains
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            raise RuntimeError(f"the benchmark server exited; see {data_dir / 'server.log'}")
+        try:
+            _request(f"http://127.0.0.1:{port}/health")
+            return process
+        except OSError:
+            time.sleep(0.2)
+    process.kill()
+    raise RuntimeError("the benchmark server did not start within 600 s")
+
+
+def _wrk(url: str, script: str, seconds: int) -> dict[str, float]:
+    with tempfile.NamedTemporaryFile("w", suffix=".lua", delete=False) as f:
+        f.write(script)
+        path = f.name
+    try:
+        out = subprocess.run(
+            ["wrk", "-t2", f"-c{CONNECTIONS}", f"-d{seconds}s", "-s", path, url],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
+    finally:
+        os.unlink(path)
+    figures = dict(re.findall(r"^([A-Z0-9]+) ([\d.]+)$", out, flags=re.MULTILINE))
+    return {k: float(v) for k, v in figures.items()}
+
+
+def _print(name: str, f: dict[str, float]) -> None:
+    print(
+        f"   {name:<28} {f['RPS']:8.0f} req/s   p50 {f['P50'] / 1000:6.2f} ms"
+        f"   p99 {f['P99'] / 1000:6.2f} ms   errors {int(f['ERR'])}"
+    )
+
+
+def _count_human_selections(data_dir: Path) -> tuple[int, int]:
+    import sqlite3
+
+    with sqlite3.connect(data_dir / "deixis.db") as db:
+        rows, distinct = db.execute(
+            "SELECT COUNT(*), COUNT(DISTINCT client_id) FROM selections WHERE synthetic = 0"
+        ).fetchone()
+    return int(rows), int(distinct)
+
+
+def _identify_vs_trivial(base: str, seconds: int, label: str) -> dict[str, Any]:
+    env_id = _request(f"{base}/api/environments")[0]["id"]
+    identify_body = json.dumps({"description": "green left", "environment_id": env_id})
+    scripts = {
+        "trivial": (f"{base}/bench/trivial", _POST_LUA.format(body=identify_body)),
+        "identify": (f"{base}/identify", _POST_LUA.format(body=identify_body)),
+    }
+    for url, script in scripts.values():  # warm-up
+        _wrk(url, script, 1)
+    rounds: dict[str, list[dict[str, float]]] = {"trivial": [], "identify": []}
+    for _ in range(2):  # interleaved, so a busy moment of the machine hits both alike
+        for name, (url, script) in scripts.items():
+            rounds[name].append(_wrk(url, script, seconds))
+    trivial = max(rounds["trivial"], key=lambda f: f["RPS"])
+    identify = max(rounds["identify"], key=lambda f: f["RPS"])
+    ratio = identify["RPS"] / trivial["RPS"]
+    _print("trivial async POST (best of 2)", trivial)
+    _print(f"POST /identify {env_id}, {label}", identify)
+    print(f"   identify / trivial throughput: {ratio:.2f} (target >= 0.70; p99 target < 15 ms)")
+    return {"trivial": trivial, "identify": identify, "identify_to_trivial": ratio}
+
+
+def _submits(base: str, data_dir: Path, seconds: int) -> dict[str, Any]:
+    player = _request(f"{base}/api/players", {"display_name": "bench"})
+    headers = {"X-Player-Token": player["token"]}
+    task_id = _request(f"{base}/api/tasks/next", headers=headers)["task_id"]
+    before, _ = _count_human_selections(data_dir)
+    script = _SUBMIT_LUA.format(task_id=task_id, token=player["token"])
+    submit = _wrk(f"{base}/api/selections", script, seconds)
+    time.sleep(0.5)  # let in-flight requests finish
+    rows, distinct = _count_human_selections(data_dir)
+    rows -= before
+    distinct -= before
+    lost = max(0, int(submit["CREATED"]) - rows)
+    _print("POST /api/selections", submit)
+    print(
+        f"   acknowledged {int(submit['CREATED'])}, stored {rows} (distinct client ids "
+        f"{distinct}): lost {lost}, duplicated {rows - distinct} (target >= 1000/s)"
+    )
+    return {"submit": submit, "stored": rows, "lost": lost, "duplicated": rows - distinct}
+
+
+def run(quick: bool) -> dict[str, Any]:
+    """Load the identify, trivial and submit endpoints; print and return the figures."""
+    if shutil.which("wrk") is None:
+        print("   wrk is not installed (apt-get install wrk); skipping the API benchmark")
+        return {"skipped": "wrk missing"}
+    seconds = 3 if quick else 10
+    data_dir = Path(tempfile.mkdtemp(prefix="deixis-bench-api-"))
+    seed = "fixture" if quick else "auto"
+    results: dict[str, Any] = {}
+    try:
+        for label, cache_size in (("computed every time", 0), ("answer cache on", 4096)):
+            port = _free_port()
+            base = f"http://127.0.0.1:{port}"
+            server = _start_server(data_dir, port, seed, cache_size)
+            try:
+                results[label] = _identify_vs_trivial(base, seconds, label)
+                if cache_size == 0:
+                    results["submits"] = _submits(base, data_dir, seconds)
+            finally:
+                server.terminate()
+                server.wait(timeout=30)
+    finally:
+        shutil.rmtree(data_dir, ignore_errors=True)
+    return results
