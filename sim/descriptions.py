@@ -124,12 +124,15 @@ def _sigmoid(x: np.ndarray) -> np.ndarray:
     return 1.0 / (1.0 + np.exp(-x))
 
 
-def _rank_scale(values: np.ndarray, min_range: float) -> np.ndarray:
-    """Values mapped to 0..1 between the scene's extremes (0.5 everywhere if they hardly differ)."""
-    lo, hi = float(values.min()), float(values.max())
+def _rank_scale(values: np.ndarray, min_range: float,
+                context: np.ndarray | None = None) -> np.ndarray:
+    """Values mapped to 0..1 between the extremes of the context blocks (default: all), clipped;
+    0.5 everywhere if the context's values hardly differ."""
+    among = values if context is None or not context.any() else values[context]
+    lo, hi = float(among.min()), float(among.max())
     if hi - lo < min_range:
         return np.full(values.shape, 0.5)
-    return (values - lo) / (hi - lo)
+    return np.clip((values - lo) / (hi - lo), 0.0, 1.0)
 
 
 def _extents(block: Block) -> tuple[float, float]:
@@ -163,16 +166,25 @@ def scene_measures(scene: Scene) -> dict[str, np.ndarray]:
     }
 
 
+#: Rank name -> (measure, least difference that counts).
+RANKS: dict[str, tuple[str, float]] = {
+    "u_x": ("x", POSITION_MIN_RANGE),
+    "u_y": ("y", POSITION_MIN_RANGE),
+    "u_height": ("log_height", GEOMETRY_MIN_RANGE),
+    "u_width": ("slenderness", GEOMETRY_MIN_RANGE),
+    "u_size": ("log_size", GEOMETRY_MIN_RANGE),
+}
+
+
+def ranks_from_measures(measures: dict[str, np.ndarray],
+                        context: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """The measures ranked on 0..1 among the ``context`` blocks (a boolean mask; default all)."""
+    return {r: _rank_scale(measures[m], least, context) for r, (m, least) in RANKS.items()}
+
+
 def scene_ranks(scene: Scene) -> dict[str, np.ndarray]:
     """The measures ranked within the scene on 0..1: u_x, u_y, u_height, u_width, u_size."""
-    m = scene_measures(scene)
-    return {
-        "u_x": _rank_scale(m["x"], POSITION_MIN_RANGE),
-        "u_y": _rank_scale(m["y"], POSITION_MIN_RANGE),
-        "u_height": _rank_scale(m["log_height"], GEOMETRY_MIN_RANGE),
-        "u_width": _rank_scale(m["slenderness"], GEOMETRY_MIN_RANGE),
-        "u_size": _rank_scale(m["log_size"], GEOMETRY_MIN_RANGE),
-    }
+    return ranks_from_measures(scene_measures(scene))
 
 
 def colour_degrees(colours: list[str], tolerance: float) -> np.ndarray:

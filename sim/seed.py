@@ -1,0 +1,258 @@
+"""The seed dataset: the 22 paper environments as the robot sees them, and the synthetic crowd.
+
+:func:`build_seed` observes every paper scene with :func:`sim.observe.observe_scene` (rendered
+head-camera image, objects extracted from RGB-D, their 2D + 3D features; no ground truth in the
+features), runs the simulated crowd (:mod:`sim.crowd`) on the committed descriptions
+(:mod:`sim.descriptions`), and builds the :class:`~backend.identification.dataset.Dataset` of
+6,600 synthetic identifications. Selections of blocks the extraction missed are dropped, and so
+is an identification left empty by that; the counts are in :attr:`SeedBuild.report`.
+
+:func:`load_seed_dataset` and :func:`seed_observations` cache the result under
+``<data_dir>/seed/``: ``dataset.json`` (the dataset file format, readable by
+``deixis evaluate --data``, plus ``content_hash``, ``synthetic`` and ``report``),
+``images/<env>.png`` (the camera image) and ``masks/<env>/<object id>.png`` (one 0/255 mask
+per extracted object). The content hash covers the scene files, the descriptions file and the
+simulator code that produces the data, so the cache is rebuilt whenever any of them changes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from PIL import Image
+from tqdm import tqdm
+
+from backend.identification.dataset import Dataset, Identification
+from backend.identification.environment import Environment
+from sim.crowd import CROWD_SEED, crowd_identifications
+from sim.descriptions import DESCRIPTIONS_PATH, Description, load_descriptions
+from sim.scene import Scene, load_scene, paper_scene_paths
+
+SEED_FORMAT = "deixis.seed-dataset"
+SEED_VERSION = 1
+_SIM_DIR = Path(__file__).resolve().parent
+#: Code whose output is in the seed data: a change to any of these rebuilds the cache.
+_HASHED_CODE = ("scene.py", "world.py", "camera.py", "perception.py", "observe.py",
+                "descriptions.py", "crowd.py", "seed.py")
+
+
+class SeedDataError(RuntimeError):
+    """The seed data cannot be built or read; the message says why and what to do."""
+
+
+@dataclass(frozen=True)
+class SeedObservation:
+    """One paper environment as seen by the head camera, for display (e.g. the game)."""
+
+    name: str
+    category: int | None
+    image_png: bytes  # the camera image, PNG
+    object_ids: tuple[str, ...]  # extracted objects, named after their blocks (x1, ... if none)
+    masks: tuple[np.ndarray, ...]  # one (H, W) bool mask per object, in object_ids order
+    environment: Environment  # the same objects with their raw 2D + 3D features
+    missed: tuple[str, ...] = ()  # blocks the extraction did not find
+
+
+@dataclass
+class SeedBuild:
+    """The built seed data: the dataset, the observations and what was dropped."""
+
+    dataset: Dataset
+    observations: list[SeedObservation]
+    report: dict[str, Any] = field(default_factory=dict)
+
+
+def content_hash() -> str:
+    """SHA-256 of everything the seed data is made from (scenes, descriptions, simulator code)."""
+    digest = hashlib.sha256(f"{SEED_FORMAT}/{SEED_VERSION}/{CROWD_SEED}".encode())
+    files = [*paper_scene_paths(), DESCRIPTIONS_PATH, *(_SIM_DIR / f for f in _HASHED_CODE)]
+    for path in files:
+        if path.exists():
+            digest.update(path.name.encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
+def _png(array: np.ndarray) -> bytes:
+    buffer = io.BytesIO()
+    Image.fromarray(array).save(buffer, format="PNG", optimize=False, compress_level=6)
+    return buffer.getvalue()
+
+
+def observe_paper_scene(scene: Scene) -> SeedObservation:
+    """Render and extract one scene (a fresh headless pybullet client)."""
+    from sim.observe import observe_scene  # pybullet is imported only when observing
+
+    obs = observe_scene(scene)
+    if obs.environment is None:
+        raise SeedDataError(f"{scene.name}: the camera found no object; check the scene file")
+    return SeedObservation(
+        name=obs.environment.name,
+        category=scene.category,
+        image_png=_png(obs.frame.rgb),
+        object_ids=obs.environment.object_ids,
+        masks=tuple(np.asarray(o.mask, dtype=bool) for o in obs.objects),
+        environment=obs.environment,
+        missed=tuple(obs.missed),
+    )
+
+
+def _keep_extracted(
+    identifications: list[Identification], environments: dict[str, Environment]
+) -> tuple[list[Identification], int, int]:
+    """Identifications restricted to extracted objects; counts of dropped selections and answers."""
+    kept, dropped_selections, dropped_answers = [], 0, 0
+    for ident in identifications:
+        present = set(environments[ident.environment].object_ids)
+        selected = tuple(o for o in ident.selected if o in present)
+        dropped_selections += len(ident.selected) - len(selected)
+        if not selected:
+            dropped_answers += 1
+            continue
+        kept.append(Identification(ident.environment, ident.description, selected,
+                                   ident.annotator, ident.synthetic))
+    return kept, dropped_selections, dropped_answers
+
+
+def build_seed(progress: bool = True) -> SeedBuild:
+    """Observe the 22 scenes, run the crowd and assemble the dataset (a progress bar on stderr)."""
+    scenes = {s.name or "": s for s in (load_scene(p) for p in paper_scene_paths())}
+    observations = []
+    for scene in tqdm(list(scenes.values()), desc="observing paper scenes", unit="scene",
+                      file=sys.stderr, disable=not progress):
+        observations.append(observe_paper_scene(scene))
+    environments = {o.name: o.environment for o in observations}
+    descriptions = load_descriptions()
+    answers = crowd_identifications(scenes, descriptions)
+    kept, dropped_selections, dropped_answers = _keep_extracted(answers, environments)
+    report = {
+        "environments": len(environments),
+        "descriptions": sum(len(v) for v in descriptions.values()),
+        "identifications_simulated": len(answers),
+        "identifications": len(kept),
+        "missed_blocks": {o.name: list(o.missed) for o in observations if o.missed},
+        "dropped_selections": dropped_selections,
+        "dropped_identifications": dropped_answers,
+    }
+    if progress:
+        print(f"seed data: {len(kept)} synthetic identifications of {report['descriptions']} "
+              f"descriptions in {len(environments)} environments "
+              f"({dropped_selections} selections of missed blocks and {dropped_answers} "
+              "emptied identifications dropped)", file=sys.stderr)
+    return SeedBuild(Dataset(environments, kept), observations, report)
+
+
+def build_seed_dataset(progress: bool = True) -> Dataset:
+    """The seed :class:`Dataset` (6,600 synthetic identifications), built from scratch."""
+    return build_seed(progress).dataset
+
+
+# ----------------------------------------------------------------------------- cache
+
+
+def seed_dir(data_dir: Path | None = None) -> Path:
+    """``<data_dir>/seed`` (data_dir from the settings when None)."""
+    if data_dir is None:
+        from backend.settings import get_settings
+
+        data_dir = get_settings().data_dir
+    return Path(data_dir) / "seed"
+
+
+def _write_cache(build: SeedBuild, folder: Path, digest: str) -> None:
+    """Write images and masks first and the dataset file last, so a complete file means a
+    complete cache."""
+    for obs in build.observations:
+        (folder / "images").mkdir(parents=True, exist_ok=True)
+        (folder / "images" / f"{obs.name}.png").write_bytes(obs.image_png)
+        masks = folder / "masks" / obs.name
+        masks.mkdir(parents=True, exist_ok=True)
+        for object_id, mask in zip(obs.object_ids, obs.masks, strict=True):
+            (masks / f"{object_id}.png").write_bytes(_png(mask.astype(np.uint8) * 255))
+    data = build.dataset.to_dict()
+    data.update(
+        seed_format=SEED_FORMAT,
+        content_hash=digest,
+        synthetic=True,
+        report=build.report,
+        observations=[
+            {"name": o.name, "category": o.category, "object_ids": list(o.object_ids),
+             "missed": list(o.missed)}
+            for o in build.observations
+        ],
+    )
+    tmp = folder / "dataset.json.tmp"
+    tmp.write_text(json.dumps(data), encoding="utf-8")
+    tmp.replace(folder / "dataset.json")
+
+
+def _read_cache(folder: Path, digest: str) -> dict[str, Any] | None:
+    try:
+        data = json.loads((folder / "dataset.json").read_text(encoding="utf-8"))
+    except (FileNotFoundError, json.JSONDecodeError, UnicodeDecodeError):
+        return None
+    if not isinstance(data, dict) or data.get("content_hash") != digest:
+        return None
+    return data
+
+
+def _cached_or_built(data_dir: Path | None, progress: bool) -> tuple[dict[str, Any], Path]:
+    folder = seed_dir(data_dir)
+    digest = content_hash()
+    data = _read_cache(folder, digest)
+    if data is None:
+        folder.mkdir(parents=True, exist_ok=True)
+        _write_cache(build_seed(progress), folder, digest)
+        data = _read_cache(folder, digest)
+        if data is None:
+            raise SeedDataError(f"could not write the seed cache in {folder}; is it writable?")
+    return data, folder
+
+
+def load_seed_dataset(data_dir: Path | None = None, progress: bool = True) -> Dataset:
+    """The seed dataset from ``<data_dir>/seed/dataset.json``, built first if missing or stale."""
+    data, _ = _cached_or_built(data_dir, progress)
+    return Dataset.from_dict(data)
+
+
+def seed_dataset_path(data_dir: Path | None = None, progress: bool = True) -> Path:
+    """The path of the cached seed dataset file (built first if missing or stale)."""
+    _, folder = _cached_or_built(data_dir, progress)
+    return folder / "dataset.json"
+
+
+def _read_mask(path: Path) -> np.ndarray:
+    try:
+        return np.asarray(Image.open(path)) > 127
+    except (OSError, ValueError) as exc:
+        raise SeedDataError(f"seed mask {path} cannot be read ({exc}); delete {path.parent.parent}"
+                            " to rebuild the seed cache") from None
+
+
+def seed_observations(data_dir: Path | None = None, progress: bool = True) -> list[SeedObservation]:
+    """Per paper environment: camera image (PNG bytes), each object's mask and id (cached)."""
+    data, folder = _cached_or_built(data_dir, progress)
+    envs = {e["name"]: Environment.from_dict(e) for e in data["environments"]}
+    out = []
+    for record in data["observations"]:
+        name = record["name"]
+        ids = tuple(record["object_ids"])
+        image = folder / "images" / f"{name}.png"
+        if not image.exists():
+            raise SeedDataError(f"seed image {image} is missing; delete {folder} to rebuild")
+        masks = tuple(_read_mask(folder / "masks" / name / f"{i}.png") for i in ids)
+        out.append(SeedObservation(name, record["category"], image.read_bytes(), ids, masks,
+                                   envs[name], tuple(record["missed"])))
+    return out
+
+
+def seed_descriptions() -> dict[str, list[Description]]:
+    """The committed descriptions by environment (each with the block its writer meant)."""
+    return load_descriptions()
