@@ -208,41 +208,63 @@ def table_one(
     results = {
         p: cross_validate(dataset, p, template, design=design, progress=progress) for p in protocols
     }
-    env_source = results.get("environment") or next(iter(results.values()))
-    cat_source = results.get("category") or env_source
     paper = _is_paper(dataset)  # category and average figures only compare on the paper's data
+    tables = {p: _table(r, paper) for p, r in results.items()}
+    env_table = tables.get("environment") or next(iter(tables.values()))
+    cat_table = tables.get("category") or env_table
     return {
         "hyperparameters": template.get_params(),
         "n_identifications": design.n_identifications,
         "n_pairs": design.n_pairs,
+        # Table I as in the paper: environment rows from leave-one-environment-out, category
+        # rows from leave-one-category-out.
+        "environments": env_table["environments"],
+        "categories": cat_table["categories"],
+        "average": env_table["average"],
+        "tables": tables,
+        "protocols": {p: r.to_dict() for p, r in results.items()},
+    }
+
+
+def _table(result: CrossValidation, paper: bool) -> dict[str, Any]:
+    """One protocol's rows, with the paper's figures where they measured the same thing."""
+    protocol = result.protocol
+    compare_categories = paper and protocol == "category"
+    return {
+        "protocol": protocol,
+        "folds": result.folds,
+        "n_identifications": result.average["n_identifications"],
         "environments": [
             {
                 "name": name,
                 "kind": "environment",
-                "protocol": env_source.protocol,
+                "protocol": protocol,
                 **row,
-                **_paper(PAPER_ENVIRONMENTS.get(name)),
+                **_paper(PAPER_ENVIRONMENTS.get(name) if protocol == "environment" else None),
             }
-            for name, row in env_source.environments.items()
+            for name, row in result.environments.items()
         ],
         "categories": [
             {
                 "name": name,
                 "kind": "category",
-                "protocol": cat_source.protocol,
+                "protocol": protocol,
                 **row,
-                **_paper(PAPER_CATEGORIES.get(int(name)) if paper and name.isdigit() else None),
+                **_paper(
+                    PAPER_CATEGORIES.get(int(name))
+                    if compare_categories and name.isdigit()
+                    else None
+                ),
             }
-            for name, row in cat_source.categories.items()
+            for name, row in result.categories.items()
         ],
         "average": {
             "name": "average",
             "kind": "average",
-            "protocol": env_source.protocol,
-            **env_source.average,
+            "protocol": protocol,
+            **result.average,
             **_paper(PAPER_AVERAGE if paper else None),
         },
-        "protocols": {p: r.to_dict() for p, r in results.items()},
     }
 
 
@@ -276,21 +298,37 @@ def _cell(row: dict[str, Any] | None, label: str) -> str:
 
 
 def format_table(table: dict[str, Any], rows_per_column: int = 10) -> str:
-    """Table I as text: environment rows in columns of ten, then categories and the average.
+    """Each protocol's results as text in the layout of the paper's Table I.
 
-    Each cell: name, our t_lklh, KL and top-1, then the paper's t_lklh and KL where it has them.
+    Environment rows in columns of ten, then the categories (γ) and the average. Each cell:
+    name, our t_lklh, KL and top-1, then the paper's t_lklh and KL where the paper measured the
+    same thing (its environment rows are leave-one-environment-out, its γ rows
+    leave-one-category-out).
     """
-    cells: list[dict[str, Any] | None] = list(table["environments"])
-    labels = [r["name"] for r in table["environments"]]
+    parts = []
+    for protocol, rows in table["tables"].items():
+        cv = "per category pooled from the environment folds" if protocol == "environment" else ""
+        title = (
+            f"leave-one-{protocol}-out cross-validation ({rows['folds']} folds, "
+            f"{rows['n_identifications']} identifications)"
+        )
+        note = f"γ rows: {cv}" if cv else "environment rows: from the fold of their category"
+        parts.append("\n".join([title, _grid(rows, rows_per_column), note]))
+    return "\n\n".join(parts)
+
+
+def _grid(rows: dict[str, Any], rows_per_column: int) -> str:
+    cells: list[dict[str, Any] | None] = list(rows["environments"])
+    labels = [r["name"] for r in rows["environments"]]
     remainder = len(cells) % rows_per_column
-    if remainder and remainder + len(table["categories"]) + 3 <= rows_per_column:
+    if remainder and remainder + len(rows["categories"]) + 3 <= rows_per_column:
         pad = 1  # categories share the last column, after one blank row, as in the paper
     else:
         pad = (rows_per_column - remainder) % rows_per_column
     cells += [None] * pad
     labels += [""] * pad
-    cells += [*table["categories"], None, table["average"]]
-    labels += [f"γ{r['name']}" for r in table["categories"]] + ["", "avg"]
+    cells += [*rows["categories"], None, rows["average"]]
+    labels += [f"γ{r['name']}" for r in rows["categories"]] + ["", "avg"]
     n_columns = -(-len(cells) // rows_per_column)
     head = f"{'':>8} {'t_lklh':>6} {'KL':>5} {'top1':>5} {'paper':>6} {'KL':>4}"
     lines = [" | ".join([head] * n_columns), "-+-".join(["-" * len(head)] * n_columns)]
@@ -302,15 +340,4 @@ def format_table(table: dict[str, Any], rows_per_column: int = 10) -> str:
         lines.append(" | ".join(parts).rstrip())
     while lines and not lines[-1].strip(" |"):
         lines.pop()
-    env_protocol = table["average"]["protocol"]
-    cat_protocol = table["categories"][0]["protocol"] if table["categories"] else env_protocol
-    note = (
-        f"environment rows: leave-one-{env_protocol}-out; "
-        + (
-            "γ rows: leave-one-category-out"
-            if cat_protocol == "category" and env_protocol != "category"
-            else f"γ rows: leave-one-{env_protocol}-out pooled per category"
-        )
-        + f"; avg: all {table['n_identifications']} identifications, leave-one-{env_protocol}-out."
-    )
-    return "\n".join([*lines, "", note])
+    return "\n".join(lines)

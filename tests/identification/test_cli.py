@@ -50,7 +50,8 @@ def test_evaluate_prints_table(dataset_file, capsys) -> None:
     assert main(["evaluate", "--data", str(dataset_file), "--protocol", "environment"]) == 0
     out = capsys.readouterr().out
     assert "t_lklh" in out and "syn_4" in out
-    assert "γ rows: leave-one-environment-out pooled per category" in out
+    assert "leave-one-environment-out cross-validation (5 folds" in out
+    assert "leave-one-category-out" not in out
 
 
 def test_bad_input_exits_2_with_one_line(tmp_path, capsys) -> None:

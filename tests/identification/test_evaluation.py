@@ -77,8 +77,11 @@ def test_table_one_puts_paper_figures_beside_environments_of_the_same_name(datas
     assert rows["e5_2"]["paper_t_lklh"] == 0.784
     assert all(r["paper_t_lklh"] is None for r in table["categories"])  # not the paper's data
     assert set(table["protocols"]) == {"environment", "category"}
+    category_table = {r["name"]: r for r in table["tables"]["category"]["environments"]}
+    assert category_table["e1_1"]["paper_t_lklh"] is None  # the paper's rows are per environment
     text = format_table(table)
     assert "e1_1" in text and "95.2%" in text and "γ1" in text and "avg" in text
+    assert "leave-one-environment-out" in text and "leave-one-category-out" in text
 
 
 def test_category_protocol_needs_categories(dataset) -> None:
