@@ -34,7 +34,8 @@ class ExtractionParams:
     max_height: float = 0.5  # ... and at most this far (ignores things hanging over the table)
     region_margin: float = 0.01  # object points lie this far inside the table top's outline
     neighbour_distance: float = 0.008  # neighbouring pixels closer than this in 3D are connected
-    min_cluster_pixels: int = 40  # smaller clusters are fragments or noise
+    min_cluster_pixels: int = 12  # smaller, isolated clusters are noise
+    fragment_pixels: int = 40  # smaller clusters touching a larger one are its fragments
     attach_distance: float = 0.02  # a fragment joins a large cluster it touches this close
     extrude_to_table: bool = True  # add each cluster's footprint on the plane to its hull
     exclude_others: bool = True  # leave pixels of other objects out of each hull mask
@@ -259,8 +260,9 @@ def _cluster_labels(
     """Cluster label of every pixel (-1: noise): components of pixels whose points are close.
 
     Pixels on a face seen at a grazing angle are far apart in 3D and can form thin fragments of
-    their own; a fragment smaller than ``min_cluster_pixels`` joins the large cluster it touches
-    within ``attach_distance``, or is dropped as noise.
+    their own; a component smaller than ``fragment_pixels`` that touches a larger one within
+    ``attach_distance`` joins it. Other small components are objects of their own if they have
+    at least ``min_cluster_pixels`` pixels (a 1.5 cm cube far away), else noise.
     """
     src, dst, dist2 = _neighbour_edges(shape, us, vs, points)
     close = dist2 < params.neighbour_distance**2
@@ -270,17 +272,40 @@ def _cluster_labels(
     )
     labels = connected_components(graph, directed=False)[1]
     counts = np.bincount(labels)
-    small = counts[labels] < params.min_cluster_pixels
+    small = counts[labels] < params.fragment_pixels
     touch = (small[src] != small[dst]) & (dist2 < params.attach_distance**2)
     fragment = np.where(small[src[touch]], labels[src[touch]], labels[dst[touch]])
     host = np.where(small[src[touch]], labels[dst[touch]], labels[src[touch]])
     order = np.argsort(dist2[touch])[::-1]  # nearest host written last wins
-    adopt = np.full(counts.size, -1, dtype=np.int64)
-    adopt[np.nonzero(counts >= params.min_cluster_pixels)[0]] = np.nonzero(
-        counts >= params.min_cluster_pixels
-    )[0]
+    adopt = np.where(_compact(labels, counts, us, vs, params), np.arange(counts.size), -1)
     adopt[fragment[order]] = host[order]
     return adopt[labels]
+
+
+def _compact(
+    labels: np.ndarray, counts: np.ndarray, us: np.ndarray, vs: np.ndarray, params: ExtractionParams
+) -> np.ndarray:
+    """Which components may stand alone: large ones, and small ones that are blobs, not strips.
+
+    A strip of a grazing face left over by fragment attachment has about as many pixels as its
+    bounding box is long; a small block seen whole fills its box.
+    """
+    ok = counts >= params.fragment_pixels
+    small = np.nonzero((counts >= params.min_cluster_pixels) & ~ok)[0]
+    if small.size == 0:
+        return ok
+    members = np.isin(labels, small)
+    lab, u, v = labels[members], us[members], vs[members]
+    extent = np.zeros((counts.size, 4), dtype=np.int64)
+    extent[:, 0::2] = np.iinfo(np.int64).max
+    extent[:, 1::2] = -1
+    np.minimum.at(extent[:, 0], lab, u)
+    np.maximum.at(extent[:, 1], lab, u)
+    np.minimum.at(extent[:, 2], lab, v)
+    np.maximum.at(extent[:, 3], lab, v)
+    longest = np.maximum(extent[small, 1] - extent[small, 0], extent[small, 3] - extent[small, 2])
+    ok[small] = counts[small] >= 2.5 * (longest + 1)
+    return ok
 
 
 def _hull_mask(

@@ -148,3 +148,25 @@ def test_malformed_frame_is_rejected(pb_client: int) -> None:
     frame = render(pb_client)
     with pytest.raises(PerceptionError, match="depth map"):
         extract_objects(dataclasses.replace(frame, depth=frame.depth[:100]))
+
+
+def test_the_smallest_blocks_are_found_even_far_away(pb_client: int) -> None:
+    """1 cm cubes (the smallest valid block) at the near and far corners and the centre."""
+    scene = parse_scene(
+        {
+            "blocks": [
+                {"id": i, "color": c, "size": [0.01, 0.01, 0.01], "position": xy}
+                for i, c, xy in (
+                    ("near", "white", [0.3, -0.22]),
+                    ("far", "wood", [-0.33, 0.24]),
+                    ("mid", "red", [0.0, 0.0]),
+                )
+            ]
+        }
+    )
+    bodies = build_scene(pb_client, scene)
+    frame = render(pb_client)
+    objects = extract_objects(frame)
+    matching = match_objects(frame, objects, bodies)
+    assert matching.missed == [] and len(objects) == 3
+    assert min(matching.iou.values()) >= 0.75
