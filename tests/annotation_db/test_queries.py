@@ -11,50 +11,15 @@ from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
-from annotation_db.masks import encode_mask, mask_outline
-from annotation_db.models import EnvironmentRow, Selection, Task
+from annotation_db.models import Selection
 from annotation_db.queries import (
     NewSelection,
     append_selection,
-    create_player,
     current_selections,
-    get_or_create_description,
     player_by_token,
 )
-from annotation_db.session import transaction
 from annotation_db.training import selection_target, training_snapshot
 from backend.identification.dataset import TARGET_FLOOR
-
-
-def _seed_one_task(factory: sessionmaker[Session]) -> int:
-    mask = np.zeros((10, 20), bool)
-    with transaction(factory) as session:
-        masks = []
-        for x in (2, 8, 14):
-            m = mask.copy()
-            m[3:7, x : x + 4] = True
-            masks.append(m)
-        session.add(
-            EnvironmentRow(
-                id="t1",
-                category=1,
-                image_png=b"png",
-                image_width=20,
-                image_height=10,
-                object_ids=["a", "b", "c"],
-                masks=[encode_mask(m) for m in masks],
-                outlines=[mask_outline(m) for m in masks],
-                feature_names=["x", "y"],
-                features=[[0.2, 0.5], [0.5, 0.5], [0.8, 0.5]],
-            )
-        )
-        description = get_or_create_description(session, "left")
-        session.flush()
-        task = Task(environment_id="t1", description_id=description.id, is_gold=False)
-        session.add(task)
-        create_player(session, "p1", "one", "token-1")
-        session.flush()
-        return task.id
 
 
 def _count(factory: sessionmaker[Session]) -> int:
@@ -62,8 +27,7 @@ def _count(factory: sessionmaker[Session]) -> int:
         return session.scalar(select(func.count()).select_from(Selection)) or 0
 
 
-def test_player_is_found_by_token_only(factory: sessionmaker[Session]) -> None:
-    _seed_one_task(factory)
+def test_player_is_found_by_token_only(factory: sessionmaker[Session], one_task: int) -> None:
     with factory() as session:
         player = player_by_token(session, "token-1")
         assert player is not None and player.id == "p1"
@@ -71,9 +35,9 @@ def test_player_is_found_by_token_only(factory: sessionmaker[Session]) -> None:
 
 
 def test_concurrent_submits_of_one_client_id_store_one_row(
-    factory: sessionmaker[Session],
+    factory: sessionmaker[Session], one_task: int
 ) -> None:
-    task_id = _seed_one_task(factory)
+    task_id = one_task
     client_id = str(uuid.uuid4())
     results: list[tuple[int, bool]] = []
     barrier = threading.Barrier(8)
@@ -95,17 +59,16 @@ def test_concurrent_submits_of_one_client_id_store_one_row(
     assert sorted(d for _, d in results) == [False] + [True] * 7
 
 
-def test_a_failed_insert_stores_nothing(factory: sessionmaker[Session]) -> None:
-    _seed_one_task(factory)
+def test_a_failed_insert_stores_nothing(factory: sessionmaker[Session], one_task: int) -> None:
     with pytest.raises(IntegrityError):
         append_selection(factory, NewSelection("p1", 9999, "selected", ("a",), "cid-000001"))
     assert _count(factory) == 0
 
 
 def test_corrections_supersede_and_targets_use_the_dataset_floor(
-    factory: sessionmaker[Session],
+    factory: sessionmaker[Session], one_task: int
 ) -> None:
-    task_id = _seed_one_task(factory)
+    task_id = one_task
     first, _ = append_selection(
         factory, NewSelection("p1", task_id, "selected", ("c",), "cid-1aaaa")
     )
@@ -126,8 +89,8 @@ def test_corrections_supersede_and_targets_use_the_dataset_floor(
     )
 
 
-def test_snapshot_hash_changes_with_the_data(factory: sessionmaker[Session]) -> None:
-    task_id = _seed_one_task(factory)
+def test_snapshot_hash_changes_with_the_data(factory: sessionmaker[Session], one_task: int) -> None:
+    task_id = one_task
     append_selection(factory, NewSelection("p1", task_id, "selected", ("a",), "cid-3aaaa"))
     with factory() as session:
         before = training_snapshot(session, include_synthetic=True).sha256
