@@ -188,12 +188,15 @@ function renderStats(stats) {
   const environments = pick(stats, "environments") || [];
   replaceChildren($("environments-table"), table(environments, columnsFor(environments, ENVIRONMENT_COLUMNS)));
   // people first, then the synthetic annotators of the seed
-  const players = [...(pick(stats, "players") || [])].sort((a, b) => Number(Boolean(a.synthetic)) - Number(Boolean(b.synthetic)));
-  replaceChildren($("players-table"), table(players, columnsFor(players, PLAYER_COLUMNS), { empty: "No players yet." }));
+  const synthetic = (player) => Number(Boolean(player.synthetic));
+  const players = [...(pick(stats, "players") || [])].sort((a, b) => synthetic(a) - synthetic(b));
+  const playerColumns = columnsFor(players, PLAYER_COLUMNS);
+  replaceChildren($("players-table"), table(players, playerColumns, { empty: "No players yet." }));
   renderDescriptions();
   const cv = pick(stats, "cross_validation");
   const cvElement = cvTable(cv);
-  const fallback = cv ? table(Array.isArray(cv) ? cv : [cv]) : el("p", { class: "small" }, "The active model has no cross-validation results yet.");
+  const none = el("p", { class: "small" }, "The active model has no cross-validation results yet.");
+  const fallback = cv ? table(Array.isArray(cv) ? cv : [cv]) : none;
   replaceChildren($("cv-table"), cvElement || fallback);
 }
 
@@ -339,7 +342,8 @@ async function importFile(event) {
   setText("import-result", `Importing ${file.name}…`);
   try {
     const { body } = await adminRequest("/api/admin/import", { method: "POST", body: form });
-    setText("import-result", `Imported ${body.imported} selection(s); skipped ${body.skipped_duplicates} already present.`);
+    const result = `Imported ${body.imported} selection(s); skipped ${body.skipped_duplicates} already present.`;
+    setText("import-result", result);
     await refresh();
   } catch (error) {
     setText("import-result", "");

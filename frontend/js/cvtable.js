@@ -4,6 +4,7 @@ import { el } from "./dom.js";
 import { percent } from "./tables.js";
 
 const ROWS_PER_COLUMN = 10;
+const NAME_KEYS = ["held_out", "name", "label", "environment_id", "environment", "category", "id"];
 
 /** The first of the given keys that the object has (not null), or undefined. */
 function pick(object, keys) {
@@ -14,7 +15,7 @@ function pick(object, keys) {
 /** One result row as {name, tLklh, kl}, from any of the spellings the JSON may use. */
 function normaliseRow(row, fallbackName = "") {
   return {
-    name: String(pick(row, ["held_out", "name", "label", "environment_id", "environment", "category", "id"]) ?? fallbackName),
+    name: String(pick(row, NAME_KEYS) ?? fallbackName),
     tLklh: pick(row, ["t_lklh", "tlklh", "t_likelihood"]),
     kl: pick(row, ["kl", "KL", "kl_loss", "mean_kl"]),
     paperTLklh: pick(row, ["paper_t_lklh"]),
@@ -81,7 +82,9 @@ function resultCells(result, first) {
   const twoDigits = (value) => (typeof value === "number" ? value.toFixed(2) : "–");
   // the paper's figure for the same row, where there is one, in small type below ours
   const paper = (value, format) =>
-    typeof value === "number" ? [el("br"), el("small", { class: "paper", title: "the paper's Table I" }, `paper ${format(value)}`)] : [];
+    typeof value === "number"
+      ? [el("br"), el("small", { class: "paper", title: "the paper's Table I" }, `paper ${format(value)}`)]
+      : [];
   return [
     el("th", { scope: "row", class: sep }, result.name),
     el("td", { class: "num" }, percent(result.tLklh), paper(result.paperTLklh, percent)),

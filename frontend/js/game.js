@@ -197,7 +197,8 @@ function showProgress({ done, goal }) {
   const progress = $("progress");
   progress.setAttribute("aria-valuenow", String(done));
   progress.setAttribute("aria-valuemax", String(goal));
-  const text = done >= goal && goal > 0 ? `${done} of ${goal}: goal reached, thank you! Keep going if you like.` : `${done} of ${goal}`;
+  const reached = done >= goal && goal > 0;
+  const text = reached ? `${done} of ${goal}: goal reached, thank you! Keep going if you like.` : `${done} of ${goal}`;
   setText("progress-text", text);
 }
 
@@ -377,7 +378,11 @@ function showFeedback(task, outcome, selected, guess) {
   const styleOf = (id) => [selected.includes(id) ? "selected" : "idle", id === guessId ? "guess" : null];
   drawOutlines(canvas, task.objects, task.image_width, task.image_height, styleOf, $("scene-image"));
   setText("feedback-description", task.description);
-  const you = { selected: `You chose ${selected.length} object${selected.length === 1 ? "" : "s"} (pink)`, none: "You said no object fits", skip: "You skipped this one" };
+  const you = {
+    selected: `You chose ${selected.length} object${selected.length === 1 ? "" : "s"} (pink)`,
+    none: "You said no object fits",
+    skip: "You skipped this one",
+  };
   setText("feedback-you", you[outcome]);
   const probability = guess && guess.probabilities ? guess.probabilities[guessId] : undefined;
   const percent = typeof probability === "number" ? `, ${Math.round(probability * 100)} % sure` : "";
@@ -411,7 +416,8 @@ function onKeyDown(event) {
   if (event.target.closest && event.target.closest("input, textarea, select")) return;
   const key = event.key.length === 1 ? event.key.toLowerCase() : event.key;
   // Enter/Space on a button or link reached with Tab activate that control, as usual
-  if ((key === "Enter" || key === " ") && event.target.closest && event.target.closest("button, a[href], summary")) return;
+  const onControl = event.target.closest && event.target.closest("button, a[href], summary");
+  if ((key === "Enter" || key === " ") && onControl) return;
   const action = KEY_ACTIONS[key];
   if (!action) return;
   event.preventDefault();
