@@ -29,12 +29,13 @@ from typing import Any
 import numpy as np
 
 #: Bump when the converter's output changes, so old caches are not reused.
-CONVERTER_VERSION = 1
+CONVERTER_VERSION = 3
 URDF_NAME = "pr2.urdf"
 FLOOR_Z = -0.74
 #: Base pose on the floor: x, y of base_footprint and yaw (pi/2 = facing +y). Its front edge
-#: (0.34 m ahead of the centre) reaches 0.15 m under the table edge at y = -0.40.
-BASE_XY = (0.0, -0.59)
+#: (0.34 m ahead of the centre) reaches 0.24 m under the table edge at y = -0.40; the torso
+#: column stays just behind it.
+BASE_XY = (0.0, -0.50)
 BASE_YAW = math.pi / 2
 #: Torso lift [m] while grasping (range 0..0.31): the shoulders 0.2 m above the table top.
 TORSO_LIFT = 0.25
@@ -43,6 +44,8 @@ TOOL_OFFSET = 0.18
 #: Finger angle [rad] with the gripper open (pad gap about 8.4 cm) and its upper limit.
 FINGER_OPEN = 0.5
 FINGER_MAX = 0.548
+#: Head tilt [rad, down] while the robot looks at the table.
+HEAD_TILT = 0.9
 
 SIDES = ("right", "left")
 _PREFIX = {"right": "r", "left": "l"}
@@ -55,8 +58,10 @@ ARM_JOINT_STEMS = (
     "wrist_flex_joint",
     "wrist_roll_joint",
 )
-#: The PR2's tucked arm pose (right arm; the left arm mirrors the sign of the roll/pan joints).
-TUCK_RIGHT = (-0.06, 1.25, -1.79, -1.68, 1.73, -0.10, 0.09)
+#: Ready pose of the right arm (the left arm mirrors the pan and roll joints): the gripper beside
+#: the table (0.6 m right of its centre, 0.12 m above the top), pointing down, out of the camera's
+#: view and clear of the table.
+READY_RIGHT = (-1.793, -0.24, -1.811, -2.054, -1.462, -1.25, -1.357)
 _MIRROR = np.array([-1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
 
 
@@ -87,9 +92,9 @@ def rai_gripper_frame(side: str) -> str:
     return "pr2R" if side == "right" else "pr2L"
 
 
-def tuck_pose(side: str) -> np.ndarray:
-    """The tucked arm configuration of ``side``."""
-    q = np.array(TUCK_RIGHT)
+def ready_pose(side: str) -> np.ndarray:
+    """The arm configuration of ``side`` at the start of every episode."""
+    q = np.array(READY_RIGHT)
     return q if side == "right" else q * _MIRROR
 
 
@@ -203,9 +208,22 @@ class _MeshWriter:
             mesh = trimesh.Trimesh(vertices, faces, process=False)
             self._add_visual(mesh, h5)
         trimesh.Trimesh(vertices, faces, process=False).export(self.mesh_dir / f"{stem}.stl")
+        if stem in SPLIT_COLLISION:
+            self._write_split_hulls(vertices, stem, SPLIT_COLLISION[stem])
         self._write_obj(mesh, stem)
         self.written.add(stem)
         return stem
+
+    def _write_split_hulls(self, vertices: np.ndarray, stem: str, z_split: float) -> None:
+        """Two convex hulls, below and above ``z_split`` (pybullet collides a mesh's hull)."""
+        import trimesh
+
+        for part, keep in (
+            ("lower", vertices[:, 2] < z_split),
+            ("upper", vertices[:, 2] >= z_split),
+        ):
+            hull = trimesh.convex.convex_hull(vertices[keep])
+            hull.export(self.mesh_dir / f"{stem}_{part}.stl")
 
     def _add_visual(self, mesh: Any, h5: Any) -> None:
         import trimesh
@@ -240,6 +258,11 @@ class _MeshWriter:
             (self.mesh_dir / renamed.get(name, name)).write_bytes(data)
 
 
+#: Meshes whose convex hull is far larger than the part: collide as two hulls split at this
+#: height of the mesh frame. The shoulder's counterbalance column (radius 0.13 m) hangs below the
+#: table top; one hull would join it to the lift housing and sweep it through the table edge.
+SPLIT_COLLISION = {"shoulder_pan": -0.15}
+
 #: Finger-pad collision box in the finger-tip frame (the pad face of l_finger_tip.stl).
 _PAD_BOX = (
     '<collision><origin xyz="0.0133 -0.0105 0" rpy="0 0 0"/>'
@@ -252,14 +275,20 @@ def _geometry_xml(frame: Any, meshes: _MeshWriter) -> tuple[str, str]:
     import robotic as ry
 
     attrs = frame.getAttributes()
-    if "shape" not in attrs or "contact" in attrs:  # no shape, or a coll_* planning proxy
-        return "", ""
+    if "shape" not in attrs or "contact" in attrs or "logical" in attrs:
+        return "", ""  # no shape, a coll_* planning proxy, or a logical marker (pr2R / pr2L)
     shape, size = frame.getShapeType(), frame.getSize()
     if shape == ry.ST.mesh:
         stem = meshes.write(str(attrs["mesh"]).strip("<>"))
         visual = f'<visual><geometry><mesh filename="meshes/{stem}.obj"/></geometry></visual>'
         if stem == "l_finger_tip":
             return visual, _PAD_BOX
+        if stem in SPLIT_COLLISION:
+            parts = [
+                f'<geometry><mesh filename="meshes/{stem}_{k}.stl"/></geometry>'
+                for k in ("lower", "upper")
+            ]
+            return visual, "".join(f"<collision>{g}</collision>" for g in parts)
         mesh_xml = f'<geometry><mesh filename="meshes/{stem}.stl"/></geometry>'
         return visual, f"<collision>{mesh_xml}</collision>"
     if shape in (ry.ST.box, ry.ST.ssBox):
@@ -273,8 +302,7 @@ def _geometry_xml(frame: Any, meshes: _MeshWriter) -> tuple[str, str]:
     color = [*list(attrs.get("color", [0.8, 0.8, 0.8])), 1.0, 1.0, 1.0][:4]
     material = f'<material name="mat_{frame.name}"><color rgba="{_fmt(color)}"/></material>'
     visual = f"<visual>{geometry}{material}</visual>"
-    # tiny boxes and the logical gripper markers pr2R / pr2L (at the grasp point) do not collide
-    collides = max(size[:3]) > 0.015 and "logical" not in attrs
+    collides = max(size[:3]) > 0.015  # tiny boxes do not collide
     return visual, (f"<collision>{geometry}</collision>" if collides else "")
 
 
@@ -433,10 +461,36 @@ class Pr2:
         rot = np.array(p.getMatrixFromQuaternion(state[5])).reshape(3, 3)
         return np.array(state[4]), rot
 
+    def head_camera(self, **overrides: Any) -> Any:
+        """The head's RGB-D camera (at rai's ``endeffKinect`` frame) looking along +y at the table.
+
+        The view is kept aligned with the table (image x = world x), aiming at the table top
+        straight ahead of the camera; ``overrides`` are passed to :class:`sim.camera.CameraSpec`.
+        """
+        from sim.camera import CameraSpec
+
+        position, rotation = self.link_pose("head_tilt_joint")
+        eye = position + rotation @ _kinect_offset()
+        spec = {"eye": tuple(map(float, eye)), "target": (float(eye[0]), 0.0, 0.0)}
+        spec.update(overrides)
+        return CameraSpec(**spec)
+
     def tool_pose(self, side: str) -> tuple[np.ndarray, np.ndarray]:
         """World position of the gripper tool point (pads' centre) and the palm rotation."""
         pos, rot = self.link_pose(palm_link(side))
         return pos + TOOL_OFFSET * rot[:, 0], rot
+
+
+_KINECT: list[np.ndarray] = []
+
+
+def _kinect_offset() -> np.ndarray:
+    """Position of rai's ``endeffKinect`` frame in the head tilt link frame (computed once)."""
+    if not _KINECT:
+        config = rai_config()
+        pose = config.getFrame("endeffKinect").getPose(config.getFrame("head_tilt_joint"))
+        _KINECT.append(np.asarray(pose[:3], dtype=np.float64))
+    return _KINECT[0]
 
 
 def base_position() -> tuple[float, float, float]:
@@ -445,10 +499,10 @@ def base_position() -> tuple[float, float, float]:
 
 
 def initial_configuration() -> dict[str, float]:
-    """Joint values at the start of every episode: torso up, both arms tucked, grippers open."""
-    values = {"torso_lift_joint": TORSO_LIFT, "head_tilt_joint": 0.0, "head_pan_joint": 0.0}
+    """Joint values at the start of every episode: torso up, arms ready, grippers open."""
+    values = {"torso_lift_joint": TORSO_LIFT, "head_tilt_joint": HEAD_TILT, "head_pan_joint": 0.0}
     for side in SIDES:
-        values.update(zip(arm_joints(side), tuck_pose(side), strict=True))
+        values.update(zip(arm_joints(side), ready_pose(side), strict=True))
         left, right = finger_joints(side)
         tip_l, tip_r = tip_joints(side)
         opening = FINGER_OPEN

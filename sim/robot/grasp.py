@@ -1,0 +1,161 @@
+"""The paper's grasp heuristic (section IV-D-2) on an extracted point cloud.
+
+The closing direction d is the horizontal unit vector minimising the object's thickness
+``max(P @ d) - min(P @ d)`` over the points P; the grasp position is the cloud's mean. The fingers
+close along d and the gripper approaches perpendicular to d, tilted down from above.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Candidate angles for d: the thickness has period pi, so [0, pi) at 0.5 degree steps.
+ANGLE_STEPS = 360
+#: Widest object the open gripper (pad gap ~8.4 cm) closes around with some margin.
+MAX_GRASP_WIDTH = 0.075
+#: A block this much taller than it is thick is "tall": approach it nearly horizontally.
+TALL_RATIO = 1.4
+#: Approach pitches [deg below horizontal] to try, in order (a probe: 60 for cubes and lying
+#: bars, 0-15 for tall blocks); steeper ones are fallbacks.
+CUBE_PITCHES = (60.0, 75.0, 90.0, 45.0)
+TALL_PITCHES = (15.0, 30.0, 45.0, 60.0)
+#: The pads reach this far beyond the tool point along the approach, and this far to either
+#: side of it across the palm: the pad bottoms must stay clear of the table.
+PAD_REACH = 0.019
+PAD_HALF_HEIGHT = 0.0105
+TABLE_CLEARANCE = 0.004
+#: Grasp at least this far below the object's top, so the pads hold it.
+BELOW_TOP = 0.008
+
+
+class GraspError(ValueError):
+    """The point cloud cannot be grasped (empty, or wider than the gripper in every direction)."""
+
+
+@dataclass(frozen=True)
+class GraspCandidate:
+    """Where and how to grasp: tool point, closing axis d, horizontal approach, pitch."""
+
+    position: np.ndarray  # (3,) world frame: the pads' centre
+    closing: np.ndarray  # (3,) unit, horizontal: the fingers close along it
+    approach_xy: np.ndarray  # (3,) unit, horizontal, perpendicular to closing
+    pitch_deg: float  # approach tilted down by this much
+    width: float  # object's extent along closing [m]
+
+    @property
+    def approach(self) -> np.ndarray:
+        """Unit approach direction (from the pre-grasp towards the object)."""
+        a = math.radians(self.pitch_deg)
+        return math.cos(a) * self.approach_xy - math.sin(a) * np.array([0.0, 0.0, 1.0])
+
+
+@dataclass(frozen=True)
+class ObjectShape:
+    """The heuristic's reading of a point cloud: thin direction, extents, mean, top height."""
+
+    mean: np.ndarray  # (3,)
+    closing: np.ndarray  # (3,) unit horizontal: the thinnest direction d
+    width: float  # thickness along closing
+    length: float  # extent along the horizontal perpendicular to closing
+    top: float  # highest point z
+    bottom: float  # lowest point z
+    centre: np.ndarray  # (3,) centre of the bounding box along (closing, perpendicular, z)
+
+    @property
+    def height(self) -> float:
+        """Vertical extent of the cloud."""
+        return self.top - self.bottom
+
+    @property
+    def is_tall(self) -> bool:
+        """Taller than thick by TALL_RATIO: approach it nearly horizontally."""
+        return self.height > TALL_RATIO * max(self.width, self.length)
+
+    def box(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """Bounding box along (closing, perpendicular, z): centre, full size, yaw of closing."""
+        return self.centre, np.array([self.width, self.length, self.height]), self.yaw
+
+    @property
+    def yaw(self) -> float:
+        """Angle [rad] of the closing direction in the table plane."""
+        return math.atan2(self.closing[1], self.closing[0])
+
+
+def thinnest_direction(points: np.ndarray, steps: int = ANGLE_STEPS) -> tuple[np.ndarray, float]:
+    """argmin over horizontal unit d of max(P d) - min(P d): returns (d as (3,), thickness)."""
+    xy = _horizontal(points)
+    angles = np.arange(steps) * (math.pi / steps)
+    directions = np.stack([np.cos(angles), np.sin(angles)], axis=1)  # (steps, 2)
+    projected = xy @ directions.T  # (n, steps)
+    thickness = projected.max(axis=0) - projected.min(axis=0)
+    best = int(np.argmin(thickness))
+    d = directions[best]
+    return np.array([d[0], d[1], 0.0]), float(thickness[best])
+
+
+def _horizontal(points: np.ndarray) -> np.ndarray:
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
+        raise GraspError(f"need a non-empty (N, 3) point cloud, got shape {points.shape}")
+    if not np.all(np.isfinite(points)):
+        raise GraspError("the point cloud has non-finite coordinates")
+    return points[:, :2]
+
+
+def object_shape(points: np.ndarray) -> ObjectShape:
+    """Thin direction, extents, mean and height range of an object's point cloud."""
+    closing, width = thinnest_direction(points)
+    xy = _horizontal(points)
+    d, e = closing[:2], np.array([-closing[1], closing[0]])
+    along_d, along_e = xy @ d, xy @ e
+    mid_d = (along_d.max() + along_d.min()) / 2
+    mid_e = (along_e.max() + along_e.min()) / 2
+    top, bottom = float(np.max(points[:, 2])), float(np.min(points[:, 2]))
+    return ObjectShape(
+        mean=np.asarray(points, dtype=np.float64).mean(axis=0),
+        closing=closing,
+        width=width,
+        length=float(along_e.max() - along_e.min()),
+        top=top,
+        bottom=bottom,
+        centre=np.array([*(mid_d * d + mid_e * e), (top + bottom) / 2]),
+    )
+
+
+def grasp_height(shape: ObjectShape, pitch_deg: float) -> float:
+    """Tool-point height: the cloud's mean, raised so the pads clear the table, below the top."""
+    a = math.radians(pitch_deg)
+    pad_drop = PAD_REACH * math.sin(a) + PAD_HALF_HEIGHT * math.cos(a)
+    lowest = TABLE_CLEARANCE + pad_drop
+    highest = shape.top - BELOW_TOP
+    return float(min(max(shape.mean[2], lowest), max(highest, lowest)))
+
+
+def grasp_candidates(points: np.ndarray, reach_from: np.ndarray) -> list[GraspCandidate]:
+    """Grasps of an object, best first: closing along the thinnest direction d (then, if the
+    object is narrow enough that way too, along the perpendicular), approaching from the side of
+    ``reach_from`` (the shoulder), at each of the shape's pitches."""
+    shape = object_shape(points)
+    if shape.width > MAX_GRASP_WIDTH:
+        raise GraspError(
+            f"the object is {shape.width * 100:.1f} cm thick at its thinnest; "
+            f"the gripper closes around at most {MAX_GRASP_WIDTH * 100:.1f} cm"
+        )
+    closings = [(shape.closing, shape.width)]
+    perpendicular = np.array([-shape.closing[1], shape.closing[0], 0.0])
+    if shape.length <= MAX_GRASP_WIDTH and not shape.is_tall:
+        closings.append((perpendicular, shape.length))
+    pitches = TALL_PITCHES if shape.is_tall else CUBE_PITCHES
+    towards = shape.mean[:2] - np.asarray(reach_from, dtype=np.float64)[:2]
+    out = []
+    for pitch in pitches:
+        for closing, width in closings:
+            approach_xy = np.array([-closing[1], closing[0], 0.0])
+            if approach_xy[:2] @ towards < 0:
+                approach_xy = -approach_xy
+            position = np.array([*shape.mean[:2], grasp_height(shape, pitch)])
+            out.append(GraspCandidate(position, closing, approach_xy, pitch, width))
+    return out

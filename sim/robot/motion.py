@@ -1,0 +1,250 @@
+"""Grasp motion by k-order Markov optimisation (KOMO, ``robotic``'s KOMO and NLP solver).
+
+One KOMO problem over two phases: from the current configuration to a pre-grasp 10 cm back along
+the approach (t = 0.7), straight in to the grasp pose aligned with the closing axis (t = 1), then
+straight up by the lift height (t = 2). Smoothness (squared accelerations) is the cost; collision
+avoidance (rai's collision proxies against the table and the other objects), joint limits and the
+gripper poses are constraints. The solver's feasible flag is lenient, so :func:`plan_grasp` checks
+the returned equality / inequality violations itself and falls back to the next candidate (pitch,
+closing axis, then the other arm).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sim.robot import pr2
+from sim.robot.grasp import GraspCandidate, GraspError, ObjectShape, grasp_candidates
+
+STEPS_PER_PHASE = 15
+PRE_GRASP_DISTANCE = 0.10
+LIFT_HEIGHT = 0.10
+#: Accept a plan only if the summed violations stay below these (rai's own flag is lenient).
+MAX_EQ = 0.03
+MAX_INEQ = 0.03
+#: Plan no more than this many candidates per arm before giving up on it.
+MAX_TRIES_PER_ARM = 4
+#: Give up on a KOMO problem after this many evaluations (feasible ones need 40-80).
+STOP_EVALS = 150
+TABLE_SIZE = (1.0, 0.8, 0.04)
+#: Palm-only collision proxy (rai's coll_hand covers the open fingers, which must surround the
+#: object at the grasp): box size and offset along the palm x axis.
+PALM_PROXY = ([0.09, 0.12, 0.06, 0.02], 0.085)
+#: Planning obstacles are inflated by this margin [m] per side.
+OBSTACLE_MARGIN = 0.005
+
+
+class PlanningError(RuntimeError):
+    """No feasible grasp motion was found; the message lists what was tried."""
+
+
+@dataclass
+class Attempt:
+    """One KOMO solve: which arm and grasp, how long, the violations, whether accepted."""
+
+    side: str
+    pitch_deg: float
+    solve_s: float
+    eq: float
+    ineq: float
+    accepted: bool
+
+
+@dataclass
+class GraspPlan:
+    """A joint-space path for one arm: approach (slices up to ``grasp_slice``), then the lift."""
+
+    side: str
+    joint_names: list[str]
+    start: np.ndarray  # (7,) the configuration the path starts from
+    path: np.ndarray  # (T, 7) one row per KOMO slice
+    grasp_slice: int  # row at which the gripper is at the grasp pose (close here)
+    slice_duration: float  # seconds of motion per slice when executed
+    candidate: GraspCandidate
+    solve_s: float
+    eq: float
+    ineq: float
+    attempts: list[Attempt] = field(default_factory=list)
+
+    @property
+    def approach_path(self) -> np.ndarray:
+        """Rows from the first slice to the grasp pose."""
+        return self.path[: self.grasp_slice + 1]
+
+    @property
+    def lift_path(self) -> np.ndarray:
+        """Rows from the grasp pose to the lifted pose."""
+        return self.path[self.grasp_slice :]
+
+    def summary(self) -> dict[str, float | str]:
+        """The plan's figures for reports: arm, solve time, violations, pitch."""
+        return {
+            "arm": self.side,
+            "solve_s": round(self.solve_s, 4),
+            "eq": round(self.eq, 5),
+            "ineq": round(self.ineq, 5),
+            "pitch_deg": self.candidate.pitch_deg,
+            "tries": len(self.attempts),
+        }
+
+
+@functools.lru_cache(maxsize=2)
+def shoulder(side: str) -> np.ndarray:
+    """World position of the shoulder pan joint of ``side`` (for choosing the arm by reach)."""
+    config = pr2.rai_config()
+    position = np.asarray(config.getFrame(f"{side[0]}_shoulder_pan_joint").getPosition())
+    position.setflags(write=False)
+    return position
+
+
+def arms_by_reach(target: np.ndarray) -> list[str]:
+    """Both arms, the one whose shoulder is nearer the target (horizontally) first."""
+    return sorted(pr2.SIDES, key=lambda s: float(np.linalg.norm(shoulder(s)[:2] - target[:2])))
+
+
+def _add_box(config, name: str, centre, size, yaw: float, contact: int) -> None:
+    import robotic as ry
+
+    half = yaw / 2
+    frame = config.addFrame(name).setShape(ry.ST.ssBox, [*size, 0.002])
+    frame.setPosition(list(map(float, centre))).setQuaternion(
+        [math.cos(half), 0.0, 0.0, math.sin(half)]
+    )
+    frame.setContact(contact)
+
+
+def _standing_box(shape: ObjectShape, margin: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """An object's bounding box grown by ``margin``, standing just above the table top."""
+    centre, size, yaw = shape.box()
+    top = shape.top + margin
+    bottom = 0.003  # clear of the table, which is collidable too
+    size = np.array([size[0] + 2 * margin, size[1] + 2 * margin, max(top - bottom, 0.005)])
+    return np.array([centre[0], centre[1], bottom + size[2] / 2]), size, yaw
+
+
+def build_world(
+    side: str,
+    target: ObjectShape,
+    obstacles: Sequence[ObjectShape],
+    configuration: dict[str, float] | None = None,
+):
+    """The rai configuration for planning: PR2, table, target (not collidable) and obstacles."""
+    config = pr2.rai_config(configuration)
+    _add_box(config, "table", (0.0, 0.0, -TABLE_SIZE[2] / 2), TABLE_SIZE, 0.0, 1)
+    for i, shape in enumerate(obstacles):
+        centre, size, yaw = _standing_box(shape, OBSTACLE_MARGIN)
+        _add_box(config, f"obstacle{i}", centre, size, yaw, 1)
+    centre, size, yaw = _standing_box(target, 0.0)
+    _add_box(config, "target", centre, size, yaw, 0)
+    import robotic as ry
+
+    palm = config.addFrame("palm_proxy", pr2.palm_link(side))
+    palm.setShape(ry.ST.ssBox, PALM_PROXY[0]).setRelativePosition([PALM_PROXY[1], 0.0, 0.0])
+    config.selectJoints(pr2.arm_joints(side))
+    return config
+
+
+def _komo_problem(config, side: str, grasp: GraspCandidate):
+    import robotic as ry
+
+    gripper = pr2.rai_gripper_frame(side)
+    approach = grasp.approach
+    g = grasp.position
+    komo = ry.KOMO(config, 2.0, STEPS_PER_PHASE, 2, True)
+    komo.addControlObjective([], 2, 1.0)
+    komo.addControlObjective([], 0, 1e-2)
+    komo.addObjective([], ry.FS.accumulatedCollisions, [], ry.OT.eq, [1e1])
+    komo.addObjective([], ry.FS.jointLimits, [], ry.OT.ineq, [1e1])
+    # the palm, wrist and upper arm keep off the target (the fingers may surround it)
+    for proxy in ("palm_proxy", f"coll_wrist_{side[0]}", f"coll_arm_{side[0]}"):
+        pair = [proxy, "target"]
+        komo.addObjective([0.0, 1.0], ry.FS.negDistance, pair, ry.OT.ineq, [1e1], [-0.005])
+    pre_grasp = g - PRE_GRASP_DISTANCE * approach
+    komo.addObjective([0.7], ry.FS.position, [gripper], ry.OT.eq, [1e1], pre_grasp)
+    komo.addObjective([1.0], ry.FS.position, [gripper], ry.OT.eq, [1e1], g)
+    # straight in: no offset across the approach during the last part of the approach
+    across = _perpendicular_rows(approach)
+    komo.addObjective([0.8, 1.0], ry.FS.position, [gripper], ry.OT.eq, 1e1 * across, g)
+    # rai's gripper z axis points back to the wrist; its x axis is the closing axis
+    komo.addObjective([0.7, 2.0], ry.FS.vectorZ, [gripper], ry.OT.eq, [1e1], -approach)
+    normal_rows = np.stack([grasp.approach_xy, [0.0, 0.0, 1.0]])
+    komo.addObjective([0.7, 2.0], ry.FS.vectorX, [gripper], ry.OT.eq, 1e1 * normal_rows)
+    komo.addObjective([1.0], ry.FS.qItself, [], ry.OT.eq, [1e1], [], 1)
+    lifted = g + np.array([0.0, 0.0, LIFT_HEIGHT])
+    horizontal = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    komo.addObjective([1.0, 2.0], ry.FS.position, [gripper], ry.OT.eq, 1e1 * horizontal, g)
+    komo.addObjective([2.0], ry.FS.position, [gripper], ry.OT.eq, [1e1], lifted)
+    komo.addObjective([2.0], ry.FS.qItself, [], ry.OT.eq, [1e1], [], 1)
+    return komo
+
+
+def _perpendicular_rows(direction: np.ndarray) -> np.ndarray:
+    """Two unit rows spanning the plane perpendicular to ``direction``."""
+    u = np.cross(direction, [0.0, 0.0, 1.0])
+    if np.linalg.norm(u) < 1e-6:
+        u = np.array([1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    return np.stack([u, np.cross(direction, u)])
+
+
+def solve_candidate(
+    side: str,
+    grasp: GraspCandidate,
+    target: ObjectShape,
+    obstacles: Sequence[ObjectShape],
+    configuration: dict[str, float] | None = None,
+) -> tuple[np.ndarray, float, float, float, list[str], np.ndarray]:
+    """Solve one KOMO problem; returns (path, solve seconds, eq, ineq, joint names, start q)."""
+    import robotic as ry
+
+    config = build_world(side, target, obstacles, configuration)
+    names = list(config.getJointNames())
+    start = np.asarray(config.getJointState(), dtype=np.float64)
+    started = time.perf_counter()
+    komo = _komo_problem(config, side, grasp)
+    solver = ry.NLP_Solver(komo.nlp(), verbose=0)
+    solver.setOptions(stopTolerance=1e-3, damping=1e-1, stopEvals=STOP_EVALS)
+    result = solver.solve()
+    elapsed = time.perf_counter() - started
+    return np.asarray(komo.getPath()), elapsed, float(result.eq), float(result.ineq), names, start
+
+
+def plan_grasp(
+    target_points: np.ndarray,
+    obstacles: Sequence[np.ndarray] = (),
+    configuration: dict[str, float] | None = None,
+    sides: Sequence[str] | None = None,
+) -> GraspPlan:
+    """Plan a grasp of the object whose extracted cloud is ``target_points``, avoiding ``obstacles``
+    (other objects' clouds). Arms by reach, candidates best first; raises PlanningError."""
+    from sim.robot.grasp import object_shape
+
+    target = object_shape(target_points)
+    others = [object_shape(o) for o in obstacles if len(o) >= 3]
+    attempts: list[Attempt] = []
+    for side in sides or arms_by_reach(target.mean):
+        try:
+            candidates = grasp_candidates(target_points, shoulder(side))
+        except GraspError as exc:
+            raise PlanningError(str(exc)) from None
+        for grasp in candidates[:MAX_TRIES_PER_ARM]:
+            path, solve_s, eq, ineq, names, start = solve_candidate(
+                side, grasp, target, others, configuration
+            )
+            ok = eq <= MAX_EQ and ineq <= MAX_INEQ
+            attempts.append(Attempt(side, grasp.pitch_deg, solve_s, eq, ineq, ok))
+            if ok:
+                return GraspPlan(
+                    side, names, start, path, STEPS_PER_PHASE - 1, 2.0 / STEPS_PER_PHASE,
+                    grasp, solve_s, eq, ineq, attempts,
+                )  # fmt: skip
+    tried = ", ".join(
+        f"{a.side} {a.pitch_deg:.0f} deg: eq {a.eq:.3f} ineq {a.ineq:.3f}" for a in attempts
+    )
+    raise PlanningError(f"no feasible grasp motion ({tried})")

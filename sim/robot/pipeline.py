@@ -1,0 +1,196 @@
+"""From a typed description to a grasped block: the paper's four components in one session.
+
+1. Perception: render the robot's head camera and extract objects (no ground truth; the scene's
+   block ids are attached to the extracted objects only to name them in the result).
+2. Identification: the model's distribution over the extracted objects.
+3. Grasp heuristic on the most probable object's point cloud (:mod:`sim.robot.grasp`).
+4. KOMO motion (:mod:`sim.robot.motion`), executed in pybullet physics
+   (:mod:`sim.robot.execution`).
+
+A :class:`DemoSession` keeps one pybullet world (table, blocks, PR2) so a viewer can show it;
+:class:`Callbacks` are called after each stage with its data, and on every few physics frames.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+import pybullet as p
+
+from sim.robot import pr2
+from sim.robot.execution import ExecutionResult, Executor
+from sim.robot.grasp import GraspCandidate, GraspError, grasp_candidates
+from sim.robot.motion import GraspPlan, PlanningError, arms_by_reach, plan_grasp, shoulder
+from sim.scene import Scene
+
+
+class Identifier(Protocol):
+    """What the pipeline needs of an identification model."""
+
+    def predict_proba(self, environment: Any, description: str | Sequence[str]) -> np.ndarray:
+        """P(o | D; E) over the environment's objects."""
+        ...
+
+
+@dataclass
+class Callbacks:
+    """Stage hooks for a viewer; each is optional and called on the pipeline's thread."""
+
+    on_perception: Callable[[Any], None] | None = None  # sim.observe.Observation
+    on_identification: Callable[[dict[str, float]], None] | None = None  # object id -> P
+    on_grasp: Callable[[GraspCandidate], None] | None = None
+    on_plan: Callable[[GraspPlan], None] | None = None
+    on_frame: Callable[[float], None] | None = None  # simulated seconds, ~30 per second
+
+
+@dataclass
+class PipelineResult:
+    """Every stage's data and the wall-clock timings of one description."""
+
+    description: tuple[str, ...]
+    probabilities: dict[str, float]  # extracted object id -> P(o | D; E)
+    identified: str | None  # the most probable object's id
+    grasped: str | None  # the block lifted and held, if any
+    success: bool  # the identified block was lifted and held
+    observation: Any = None
+    grasp: GraspCandidate | None = None
+    plan: GraspPlan | None = None
+    execution: ExecutionResult | None = None
+    error: str | None = None  # why the robot did not try (nothing seen, no feasible motion)
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The headless demo's JSON contract."""
+        plan = self.plan.summary() if self.plan is not None else None
+        out: dict[str, Any] = {
+            "description": list(self.description),
+            "identified": self.identified,
+            "probabilities": {k: round(v, 6) for k, v in self.probabilities.items()},
+            "grasped": self.grasped,
+            "success": self.success,
+            "plan": plan,
+            "timings": {k: round(v, 4) for k, v in self.timings.items()},
+        }
+        if self.error is not None:
+            out["error"] = self.error
+        return out
+
+
+class DemoSession:
+    """One pybullet world with a scene's blocks and the PR2, ready to take descriptions."""
+
+    def __init__(self, scene: Scene, seed: int = 0, client: int | None = None) -> None:
+        from sim import world
+
+        self.scene = scene
+        self.seed = seed
+        self.client = world.connect() if client is None else client
+        self._owns_client = client is None
+        self.bodies = world.build_scene(self.client, scene, seed)
+        self.robot = pr2.load_pr2(self.client)
+        self.executor = Executor(self.robot)
+
+    def close(self) -> None:
+        """Disconnect the pybullet client (if this session created it)."""
+        if self._owns_client:
+            p.disconnect(physicsClientId=self.client)
+
+    def __enter__(self) -> DemoSession:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()
+
+    def camera(self) -> Any:
+        """The robot's head camera."""
+        return self.robot.head_camera()
+
+    def observe(self) -> Any:
+        """Render the head camera and extract the objects on the table."""
+        from sim.observe import observe
+
+        return observe(self.client, self.scene, self.bodies, self.camera())
+
+    def run(
+        self,
+        description: str | Sequence[str],
+        model: Identifier,
+        symbols: tuple[str, ...],
+        callbacks: Callbacks | None = None,
+    ) -> PipelineResult:
+        """Perceive, identify the described object, plan and execute its grasp."""
+        cb = callbacks or Callbacks()
+        self.executor.on_frame = cb.on_frame
+        started = time.perf_counter()
+        timings: dict[str, float] = {}
+        observation = self.observe()
+        timings["perception_s"] = time.perf_counter() - started
+        _call(cb.on_perception, observation)
+        result = PipelineResult(symbols, {}, None, None, False, observation, timings=timings)
+        if observation.environment is None or not observation.objects:
+            result.error = "the head camera sees no object on the table"
+            return result
+        t = time.perf_counter()
+        proba = model.predict_proba(observation.environment, description)
+        ids = observation.environment.object_ids
+        result.probabilities = {oid: float(q) for oid, q in zip(ids, proba, strict=True)}
+        best = int(np.argmax(proba))
+        result.identified = ids[best]
+        timings["identification_s"] = time.perf_counter() - t
+        _call(cb.on_identification, result.probabilities)
+        self._grasp(result, best, cb, started)
+        timings["total_s"] = time.perf_counter() - started
+        return result
+
+    def _grasp(self, result: PipelineResult, best: int, cb: Callbacks, started: float) -> None:
+        objects = result.observation.objects
+        target = objects[best].points
+        others = [o.points for i, o in enumerate(objects) if i != best]
+        t = time.perf_counter()
+        try:
+            side = arms_by_reach(np.asarray(target).mean(axis=0))[0]
+            result.grasp = grasp_candidates(target, shoulder(side))[0]
+            _call(cb.on_grasp, result.grasp)
+            result.plan = plan_grasp(target, others, self.robot_configuration())
+        except (GraspError, PlanningError) as exc:
+            result.error = str(exc)
+            result.timings["planning_s"] = time.perf_counter() - t
+            return
+        result.grasp = result.plan.candidate
+        result.timings["planning_s"] = time.perf_counter() - t
+        _call(cb.on_plan, result.plan)
+        bodies = list(self.bodies.values())
+        execution = self.executor.execute(result.plan, bodies)
+        result.execution = execution
+        result.timings["to_first_motion_s"] = execution.motion_started - started
+        result.timings["execution_s"] = execution.wall_s
+        result.timings["simulated_s"] = execution.sim_s
+        by_body = {body: block for block, body in self.bodies.items()}
+        result.grasped = by_body.get(execution.grasped_body) if execution.grasped_body else None
+        result.success = result.grasped is not None and result.grasped == result.identified
+
+    def robot_configuration(self) -> dict[str, float]:
+        """The PR2's current joint angles by name (the planner starts from them)."""
+        names = [n for n in pr2.initial_configuration() if n in self.robot.joints]
+        return dict(zip(names, self.robot.joint_positions(names), strict=True))
+
+
+def _call(hook: Callable[[Any], None] | None, value: Any) -> None:
+    if hook is not None:
+        hook(value)
+
+
+def run_headless(
+    scene: Scene,
+    description: str,
+    model: Identifier,
+    symbols: tuple[str, ...],
+    seed: int = 0,
+) -> PipelineResult:
+    """Build ``scene``, run one description through the whole pipeline, tear the world down."""
+    with DemoSession(scene, seed) as session:
+        return session.run(description, model, symbols)
