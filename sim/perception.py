@@ -290,8 +290,9 @@ def _compact(
     A strip of a grazing face left over by fragment attachment has about as many pixels as its
     bounding box is long; a small block seen whole fills its box.
     """
-    ok = counts >= params.fragment_pixels
-    small = np.nonzero((counts >= params.min_cluster_pixels) & ~ok)[0]
+    enough = counts >= params.min_cluster_pixels
+    ok = enough & (counts >= params.fragment_pixels)
+    small = np.nonzero(enough & ~ok)[0]
     if small.size == 0:
         return ok
     members = np.isin(labels, small)
