@@ -9,13 +9,15 @@ soft threshold says how far from the extreme a block still counts: ``left`` is
 ``sigmoid((threshold - u_x) / softness)``. Positions are as seen from the head camera: ``left`` is
 small x, ``top`` is far from the robot (large y, the top of the image). ``tall``/``short`` read
 the block's height, ``thin``/``wide`` its apparent slenderness (width across the view against its
-apparent height), ``small``/``big`` its apparent size (volume and silhouette). Colour words read
-the block's paint, with a tolerance for near colours (is wood ``yellow``?).
+apparent height), ``small``/``big`` its size (volume, and a long block looks bigger; turning a
+block does not change its size). Colour words read the block's paint, with a tolerance for near
+colours (is wood ``yellow``?).
 
 **Descriptions (paper section IV-B-1).** :func:`generate_descriptions` enumerates every set of up
 to four non-contradictory symbols and keeps, for each block, the sets a person could use for it:
-every word applies to the block, or singles it out among the blocks that the other words leave
-(``red right`` for the rightmost red block even if it stands in the middle). Each kept set is
+every word applies to the block, or singles it out among the blocks that the other words leave,
+the block among them (``red right`` for the rightmost red block even if it stands in the
+middle). Each kept set is
 *minimal* (identifies the block and no smaller subset does), *over-specific* (identifies it, but a
 subset already would) or *ambiguous* (fits other blocks about as well). Each environment gets
 :data:`DESCRIPTIONS_PER_ENVIRONMENT` descriptions (29; 40 for the two large category-5
@@ -156,13 +158,13 @@ def scene_measures(scene: Scene) -> dict[str, np.ndarray]:
     width, depth = extents[:, 0], extents[:, 1]
     height = np.array([b.size[2] for b in scene.blocks])
     apparent_height = APPARENT_HEIGHT_WEIGHTS[0] * height + APPARENT_HEIGHT_WEIGHTS[1] * depth
-    volume = width * depth * height  # footprint box; close enough for a person's judgement
+    sides = np.array([b.size for b in scene.blocks])
     return {
         "x": np.array([b.position[0] for b in scene.blocks]),
         "y": np.array([b.position[1] for b in scene.blocks]),
         "log_height": np.log(height),
         "slenderness": np.log(width) - 0.5 * np.log(apparent_height),
-        "log_size": 0.5 * np.log(volume) + 0.75 * np.log(width * apparent_height),
+        "log_size": np.log(sides.prod(axis=1)) + 0.5 * np.log(sides.max(axis=1)),
     }
 
 
@@ -267,8 +269,8 @@ def _word_fits(degrees_s: np.ndarray, block: int, competitors: np.ndarray, grade
     competitors, as ``right`` does for the rightmost red block in ``red right``."""
     if degrees_s[block] >= 0.5:
         return True
-    if not graded:
-        return False
+    if not graded or not competitors[block]:
+        return False  # a superlative picks among the blocks the other words leave, this one too
     others = degrees_s[competitors & (np.arange(degrees_s.size) != block)]
     return others.size > 0 and degrees_s[block] >= 2.0 * others.max() and degrees_s[block] >= 0.02
 
