@@ -276,8 +276,11 @@ def _cluster_labels(
     touch = (small[src] != small[dst]) & (dist2 < params.attach_distance**2)
     fragment = np.where(small[src[touch]], labels[src[touch]], labels[dst[touch]])
     host = np.where(small[src[touch]], labels[dst[touch]], labels[src[touch]])
-    order = np.argsort(dist2[touch])[::-1]  # nearest host written last wins
-    adopt = np.where(_compact(labels, counts, us, vs, params), np.arange(counts.size), -1)
+    stands_alone = _compact(labels, counts, us, vs, params)
+    hosted = stands_alone[host]
+    fragment, host = fragment[hosted], host[hosted]
+    order = np.argsort(dist2[touch][hosted])[::-1]  # the nearest host is written last and wins
+    adopt = np.where(stands_alone, np.arange(counts.size), -1)
     adopt[fragment[order]] = host[order]
     return adopt[labels]
 
