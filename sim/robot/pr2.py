@@ -546,13 +546,27 @@ def rai_config(configuration: dict[str, float] | None = None) -> Any:
     import robotic as ry
 
     config = ry.Config()
-    config.addFile(ry.raiPath("pr2/pr2.g"))
-    config.getFrame("world").setPosition([0.0, 0.0, base_position()[2] - 0.05])
+    config.addConfigurationCopy(_rai_template())
     config.setJointState([BASE_XY[0], BASE_XY[1], BASE_YAW], ["worldTranslationRotation"])
     values = initial_configuration() if configuration is None else configuration
     leaders = {n: v for n, v in values.items() if not _is_rai_follower(n)}
     config.setJointState(list(leaders.values()), list(leaders))
     return config
+
+
+_RAI_TEMPLATE: list[Any] = []
+
+
+def _rai_template() -> Any:
+    """rai's PR2 with its root lowered to the floor, parsed once (copying is cheap, parsing not)."""
+    if not _RAI_TEMPLATE:
+        import robotic as ry
+
+        config = ry.Config()
+        config.addFile(ry.raiPath("pr2/pr2.g"))
+        config.getFrame("world").setPosition([0.0, 0.0, base_position()[2] - 0.05])
+        _RAI_TEMPLATE.append(config)
+    return _RAI_TEMPLATE[0]
 
 
 def _is_rai_follower(name: str) -> bool:
