@@ -57,14 +57,17 @@ def _seed_if_empty(factory: sessionmaker[Session], settings: Settings, say: Say)
     with factory() as session:
         if environment_count(session) > 0:
             return
-    bundle = bundle_for(settings.seed_source)
+    bundle = bundle_for(settings.seed_source, settings.data_dir)
     if bundle is None:
         say("the database is empty and seeding is off (DEIXIS_SEED_SOURCE=none)")
         return
     say(f"first start: seeding the database from the {settings.seed_source!r} source ...")
     try:
         seed_store(factory, bundle, progress=lambda m: say(f"  {m}"))
-    except IntegrityError:  # another replica seeded at the same moment: its data stands
+    except IntegrityError:
+        with factory() as session:
+            if environment_count(session) == 0:
+                raise  # a real error in the seed data, not a race
         say("  another process seeded the database first; using its data")
 
 

@@ -9,9 +9,10 @@ installed, else fixture), ``none``.
 from __future__ import annotations
 
 import hashlib
-from collections import defaultdict
+from collections import Counter, defaultdict
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -33,6 +34,8 @@ from backend.identification.lexicon import load_lexicon
 from backend.services.agreement import jaccard
 
 Progress = Callable[[str], None]
+#: A task is gold when this share of its synthetic annotators chose the same single object.
+GOLD_AGREEMENT = 0.9
 
 
 class SeedError(ValueError):
@@ -159,7 +162,9 @@ def _fixture_answers(
     return descriptions, answers
 
 
-def fixture_bundle(n_environments: int = 4, seed: int = 0) -> SeedBundle:
+def fixture_bundle(
+    _data_dir: Path | None = None, n_environments: int = 4, seed: int = 0
+) -> SeedBundle:
     """A small generated bundle: rectangles drawn with OpenCV, rule-based simulated annotators."""
     rng = np.random.default_rng(seed)
     envs, descriptions, answers = [], [], []
@@ -172,11 +177,11 @@ def fixture_bundle(n_environments: int = 4, seed: int = 0) -> SeedBundle:
     return SeedBundle(tuple(envs), tuple(descriptions), tuple(answers))
 
 
-def sim_bundle() -> SeedBundle:
+def sim_bundle(data_dir: Path | None = None) -> SeedBundle:
     """The 22 paper environments with their descriptions and synthetic crowd, from ``sim.seed``."""
     from backend.services.sim_seed import load_sim_bundle
 
-    return load_sim_bundle()
+    return load_sim_bundle(data_dir)
 
 
 def sim_available() -> bool:
@@ -186,10 +191,13 @@ def sim_available() -> bool:
     return importlib.util.find_spec("sim.seed") is not None
 
 
-SOURCES: dict[str, Callable[[], SeedBundle]] = {"fixture": fixture_bundle, "sim": sim_bundle}
+SOURCES: dict[str, Callable[[Path | None], SeedBundle]] = {
+    "fixture": fixture_bundle,
+    "sim": sim_bundle,
+}
 
 
-def bundle_for(source: str) -> SeedBundle | None:
+def bundle_for(source: str, data_dir: Path | None = None) -> SeedBundle | None:
     """The bundle of the named source (None for 'none'); 'auto' prefers sim."""
     if source == "none":
         return None
@@ -199,7 +207,7 @@ def bundle_for(source: str) -> SeedBundle | None:
         raise SeedError(
             f"unknown seed source {source!r}; use one of auto, none, {', '.join(SOURCES)}"
         )
-    return SOURCES[source]()
+    return SOURCES[source](data_dir)
 
 
 # ----------------------------------------------------------------------------- storing
@@ -209,8 +217,9 @@ def _normalised(text: str) -> str:
     return " ".join(load_lexicon().parse(text))
 
 
-def _client_id(ident: SeedIdentification) -> str:
-    key = f"{ident.environment_id}\x1f{ident.description}\x1f{ident.annotator}"
+def _client_id(ident: SeedIdentification, occurrence: int) -> str:
+    """A stable id: the same annotator may answer a description that repeats in an environment."""
+    key = f"{ident.environment_id}\x1f{ident.description}\x1f{ident.annotator}\x1f{occurrence}"
     return "seed-" + hashlib.sha256(key.encode("utf-8")).hexdigest()[:40]
 
 
@@ -242,14 +251,19 @@ def _environment_row(env: SeedEnvironment) -> EnvironmentRow:
 
 
 def _gold_answers(bundle: SeedBundle) -> dict[tuple[str, str], tuple[str, ...]]:
+    """Given gold answers, else: one object chosen alone by >= GOLD_AGREEMENT of the annotators."""
     if bundle.gold:
         return {(e, _normalised(t)): tuple(a) for (e, t), a in bundle.gold.items()}
-    answers: dict[tuple[str, str], set[tuple[str, ...]]] = defaultdict(set)
+    answers: dict[tuple[str, str], Counter[tuple[str, ...]]] = defaultdict(Counter)
     for ident in bundle.identifications:
-        answers[(ident.environment_id, _normalised(ident.description))].add(
-            tuple(sorted(ident.selected))
-        )
-    return {k: next(iter(v)) for k, v in answers.items() if len(v) == 1 and len(next(iter(v))) == 1}
+        key = (ident.environment_id, _normalised(ident.description))
+        answers[key][tuple(sorted(set(ident.selected)))] += 1
+    gold = {}
+    for key, counts in answers.items():
+        answer, n = counts.most_common(1)[0]
+        if len(answer) == 1 and n >= GOLD_AGREEMENT * sum(counts.values()):
+            gold[key] = answer
+    return gold
 
 
 def _add_tasks(session: Session, bundle: SeedBundle, objects: dict[str, set[str]]) -> dict:
@@ -276,8 +290,10 @@ def _add_tasks(session: Session, bundle: SeedBundle, objects: dict[str, set[str]
 
 def _seed_selections(bundle: SeedBundle, tasks: dict, objects: dict) -> list[NewSelection]:
     rows = []
+    occurrences: Counter[tuple[str, str, str]] = Counter()
     for ident in bundle.identifications:
         key = (ident.environment_id, _normalised(ident.description))
+        occurrences[(*key, ident.annotator)] += 1
         task = tasks.get(key)
         if task is None:
             raise SeedError(f"identification for unknown task {key}")
@@ -295,7 +311,7 @@ def _seed_selections(bundle: SeedBundle, tasks: dict, objects: dict) -> list[New
                 task_id=task.id,
                 outcome="selected",
                 selected=tuple(ident.selected),
-                client_id=_client_id(ident),
+                client_id=_client_id(ident, occurrences[(*key, ident.annotator)]),
                 synthetic=True,
                 gold_agreement=agreement,
             )

@@ -122,3 +122,20 @@ def test_current_model_reads_the_active_version(services: Services, tmp_path: Pa
     empty = Settings(data_dir=tmp_path / "empty", seed_source="none")
     with pytest.raises(NoActiveModelError, match="no active model"):
         current_model(empty)
+
+
+@pytest.mark.slow
+def test_sim_seed_stores_the_22_paper_environments(tmp_path: Path) -> None:
+    services = start_services(Settings(data_dir=tmp_path, seed_source="sim"), say=lambda _m: None)
+    try:
+        envs = services.catalog.environments
+        assert len(envs) == 22 and {"e1_1", "e5_2"} <= set(envs)
+        with services.factory() as session:
+            from annotation_db.queries import count_selections
+
+            assert count_selections(session, synthetic=True) == 6600
+        assert all(len(outline) >= 3 for e in envs.values() for _, outline in e.outlines)
+        assert services.registry.version is not None
+        assert any(t.is_gold for t in services.catalog.tasks.values())
+    finally:
+        services.close()
