@@ -352,6 +352,7 @@ async function submit(outcome) {
   }
   clearNotice();
   state.pending = null;
+  state.task = null; // answered: nothing more to click or send until the next task is shown
   showFeedback(task, outcome, selected, body.model_guess);
   if (body.progress) showProgress(body.progress);
   await loadNextTask();
