@@ -20,6 +20,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -166,16 +167,22 @@ def seed_dir(data_dir: Path | None = None) -> Path:
     return Path(data_dir) / "seed"
 
 
+def _write_atomic(path: Path, content: bytes) -> None:
+    """Write via a temporary file renamed into place (safe with concurrent builders)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_bytes(content)
+    tmp.replace(path)
+
+
 def _write_cache(build: SeedBuild, folder: Path, digest: str) -> None:
     """Write images and masks first and the dataset file last, so a complete file means a
     complete cache."""
     for obs in build.observations:
-        (folder / "images").mkdir(parents=True, exist_ok=True)
-        (folder / "images" / f"{obs.name}.png").write_bytes(obs.image_png)
-        masks = folder / "masks" / obs.name
-        masks.mkdir(parents=True, exist_ok=True)
+        _write_atomic(folder / "images" / f"{obs.name}.png", obs.image_png)
         for object_id, mask in zip(obs.object_ids, obs.masks, strict=True):
-            (masks / f"{object_id}.png").write_bytes(_png(mask.astype(np.uint8) * 255))
+            mask_png = _png(mask.astype(np.uint8) * 255)
+            _write_atomic(folder / "masks" / obs.name / f"{object_id}.png", mask_png)
     data = build.dataset.to_dict()
     data.update(
         seed_format=SEED_FORMAT,
@@ -188,9 +195,7 @@ def _write_cache(build: SeedBuild, folder: Path, digest: str) -> None:
             for o in build.observations
         ],
     )
-    tmp = folder / "dataset.json.tmp"
-    tmp.write_text(json.dumps(data), encoding="utf-8")
-    tmp.replace(folder / "dataset.json")
+    _write_atomic(folder / "dataset.json", json.dumps(data).encode("utf-8"))
 
 
 def _read_cache(folder: Path, digest: str) -> dict[str, Any] | None:
@@ -232,13 +237,10 @@ def _read_mask(path: Path) -> np.ndarray:
     try:
         return np.asarray(Image.open(path)) > 127
     except (OSError, ValueError) as exc:
-        raise SeedDataError(f"seed mask {path} cannot be read ({exc}); delete {path.parent.parent}"
-                            " to rebuild the seed cache") from None
+        raise SeedDataError(f"seed mask {path} cannot be read ({exc})") from None
 
 
-def seed_observations(data_dir: Path | None = None, progress: bool = True) -> list[SeedObservation]:
-    """Per paper environment: camera image (PNG bytes), each object's mask and id (cached)."""
-    data, folder = _cached_or_built(data_dir, progress)
+def _read_observations(data: dict[str, Any], folder: Path) -> list[SeedObservation]:
     envs = {e["name"]: Environment.from_dict(e) for e in data["environments"]}
     out = []
     for record in data["observations"]:
@@ -246,11 +248,25 @@ def seed_observations(data_dir: Path | None = None, progress: bool = True) -> li
         ids = tuple(record["object_ids"])
         image = folder / "images" / f"{name}.png"
         if not image.exists():
-            raise SeedDataError(f"seed image {image} is missing; delete {folder} to rebuild")
+            raise SeedDataError(f"seed image {image} is missing")
         masks = tuple(_read_mask(folder / "masks" / name / f"{i}.png") for i in ids)
         out.append(SeedObservation(name, record["category"], image.read_bytes(), ids, masks,
                                    envs[name], tuple(record["missed"])))
     return out
+
+
+def seed_observations(data_dir: Path | None = None, progress: bool = True) -> list[SeedObservation]:
+    """Per paper environment: camera image (PNG bytes), each object's mask and id (cached; a
+    cache with a missing or unreadable image or mask is rebuilt)."""
+    data, folder = _cached_or_built(data_dir, progress)
+    try:
+        return _read_observations(data, folder)
+    except SeedDataError as exc:
+        if progress:
+            print(f"seed cache incomplete ({exc}); rebuilding", file=sys.stderr)
+        _write_cache(build_seed(progress), folder, content_hash())
+        data, folder = _cached_or_built(data_dir, progress)
+        return _read_observations(data, folder)
 
 
 def seed_descriptions() -> dict[str, list[Description]]:
