@@ -29,6 +29,9 @@ class LexiconOut(BaseModel):
 
     symbols: list[str]
     groups: dict[str, str]
+    all_groups: dict[str, list[str]] = Field(
+        default_factory=dict, description="every feature group of each symbol, primary first"
+    )
 
 
 class PlayerCreate(Strict):

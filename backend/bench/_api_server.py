@@ -27,7 +27,7 @@ def main() -> None:
     app = create_app(settings, on_ready=lambda: print("ready", flush=True))
 
     @app.post("/bench/trivial")
-    async def trivial(body: dict) -> dict:  # type: ignore[type-arg]
+    async def trivial(body: dict[str, object]) -> dict[str, bool]:
         return {"ok": True}
 
     uvicorn.run(app, host="127.0.0.1", port=port, log_level="warning")

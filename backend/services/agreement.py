@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Mapping, Sequence
 from itertools import combinations
+from typing import Any
 
 import numpy as np
 
@@ -56,14 +57,14 @@ def _unit_disagreement(counts: np.ndarray, distances: np.ndarray) -> float:
     return float(counts @ distances @ counts) / (m - 1)
 
 
-def krippendorff_alpha(units: Mapping[object, Sequence[Answer]]) -> dict[str, object]:
+def krippendorff_alpha(units: Mapping[Any, Sequence[Answer]]) -> dict[str, object]:
     """Krippendorff's alpha (MASI) overall and per unit; units with < 2 answers are not pairable.
 
     Returns ``{"overall": float | None, "per_unit": {unit: float | None}}``.
     """
     pairable = {u: list(a) for u, a in units.items() if len(a) >= 2}
     values = sorted({v for answers in pairable.values() for v in answers}, key=sorted)
-    per_unit: dict[object, float | None] = {u: None for u in units}
+    per_unit: dict[Any, float | None] = {u: None for u in units}
     if not values:
         return {"overall": None, "per_unit": per_unit}
     index = {v: i for i, v in enumerate(values)}

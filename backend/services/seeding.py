@@ -258,7 +258,7 @@ def _gold_answers(bundle: SeedBundle) -> dict[tuple[str, str], tuple[str, ...]]:
     for ident in bundle.identifications:
         key = (ident.environment_id, _normalised(ident.description))
         answers[key][tuple(sorted(set(ident.selected)))] += 1
-    gold = {}
+    gold: dict[tuple[str, str], tuple[str, ...]] = {}
     for key, counts in answers.items():
         answer, n = counts.most_common(1)[0]
         if len(answer) == 1 and n >= GOLD_AGREEMENT * sum(counts.values()):

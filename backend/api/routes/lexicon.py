@@ -19,6 +19,10 @@ def serving_lexicon(services: ServicesDep) -> Lexicon:
 
 @router.get("/lexicon", response_model=LexiconOut)
 def lexicon(services: ServicesDep) -> LexiconOut:
-    """Every symbol and its feature group."""
+    """Every symbol, its (primary) feature group, and all its groups."""
     lex = serving_lexicon(services)
-    return LexiconOut(symbols=list(lex.symbols), groups=lex.to_dict())
+    return LexiconOut(
+        symbols=list(lex.symbols),
+        groups=dict(lex.groups),
+        all_groups={s: list(lex.groups_of(s)) for s in lex.symbols},
+    )
