@@ -52,3 +52,13 @@ def test_an_unreachable_object_raises_planning_error(box_cloud):
     far = box_cloud((0.0, 1.5), (0.04, 0.04, 0.04), 0.0)
     with pytest.raises(motion.PlanningError, match="no feasible grasp motion"):
         motion.plan_grasp(far, sides=["right"])
+
+
+@pytest.mark.parametrize("corner", [(-1, -1), (-1, 1), (1, -1), (1, 1)])
+def test_the_workspace_corners_are_reachable(corner, box_cloud):
+    from sim.scene import WORKSPACE
+
+    x = corner[0] * (WORKSPACE.half_x - 0.025)
+    y = corner[1] * (WORKSPACE.half_y - 0.025)
+    plan = motion.plan_grasp(box_cloud((x, y), (0.04, 0.04, 0.04), 0.0))
+    assert plan.eq <= motion.MAX_EQ and plan.ineq <= motion.MAX_INEQ
