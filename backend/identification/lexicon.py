@@ -6,11 +6,13 @@ import difflib
 import re
 import tomllib
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 
 DEFAULT_LEXICON_PATH = Path(__file__).with_name("lexicon.toml")
+#: The paper lexicon with the geometry words also grounded in the 3D features.
+LEXICON_3D_PATH = Path(__file__).with_name("lexicon_3d.toml")
 _SEPARATORS = re.compile(r"[\s,]+")
 _SYMBOL_NAME = re.compile(r"^[a-z][a-z0-9_]*$")
 
@@ -39,9 +41,14 @@ class UnknownSymbolError(DescriptionError):
 
 @dataclass(frozen=True)
 class Lexicon:
-    """Symbols in a fixed order, each mapped to the name of its feature group."""
+    """Symbols in a fixed order, each mapped to the name of its (primary) feature group.
+
+    ``extra`` holds further groups of symbols grounded in more than one (a list in the file,
+    e.g. ``tall = ["shape", "height_3d"]``); :meth:`groups_of` gives all of a symbol's groups.
+    """
 
     groups: dict[str, str]
+    extra: dict[str, tuple[str, ...]] = field(default_factory=dict)
 
     @property
     def symbols(self) -> tuple[str, ...]:
@@ -53,8 +60,12 @@ class Lexicon:
         return self.symbols.index(symbol)
 
     def group(self, symbol: str) -> str:
-        """The feature group of ``symbol``."""
+        """The (primary) feature group of ``symbol``."""
         return self.groups[symbol]
+
+    def groups_of(self, symbol: str) -> tuple[str, ...]:
+        """Every feature group of ``symbol``, the primary one first."""
+        return (self.groups[symbol], *self.extra.get(symbol, ()))
 
     def closest(self, word: str) -> str | None:
         """The lexicon symbol that looks most like ``word``, if any is close."""
@@ -79,9 +90,11 @@ class Lexicon:
                 symbols.append(word)
         return tuple(symbols)
 
-    def to_dict(self) -> dict[str, str]:
-        """JSON-ready copy of the symbol-to-group mapping."""
-        return dict(self.groups)
+    def to_dict(self) -> dict[str, str | list[str]]:
+        """JSON-ready symbol-to-group mapping (a list for a symbol with several groups)."""
+        return {
+            s: list(self.groups_of(s)) if s in self.extra else g for s, g in self.groups.items()
+        }
 
 
 def _split_words(text: str | Sequence[str]) -> list[str]:
@@ -99,18 +112,27 @@ def lexicon_from_mapping(groups: dict[str, object], source: str = "lexicon") -> 
     if not groups:
         raise LexiconError(f"{source}: the [symbols] table is empty")
     clean: dict[str, str] = {}
-    for symbol, group in groups.items():
+    extra: dict[str, tuple[str, ...]] = {}
+    for symbol, value in groups.items():
         if not isinstance(symbol, str) or not _SYMBOL_NAME.match(symbol):
             raise LexiconError(
                 f"{source}: symbol {symbol!r} must be lower-case letters, digits or '_'"
             )
-        if not isinstance(group, str) or group not in FEATURE_GROUPS:
+        names = value if isinstance(value, list | tuple) else [value]
+        if not names or len(set(map(str, names))) != len(names):
             raise LexiconError(
-                f"{source}: symbol {symbol!r} has feature group {group!r}; "
-                f"known groups: {', '.join(FEATURE_GROUPS)}"
+                f"{source}: symbol {symbol!r} needs one feature group or a list of distinct ones"
             )
-        clean[symbol] = group
-    return Lexicon(clean)
+        for group in names:
+            if not isinstance(group, str) or group not in FEATURE_GROUPS:
+                raise LexiconError(
+                    f"{source}: symbol {symbol!r} has feature group {group!r}; "
+                    f"known groups: {', '.join(FEATURE_GROUPS)}"
+                )
+        clean[symbol] = names[0]
+        if len(names) > 1:
+            extra[symbol] = tuple(names[1:])
+    return Lexicon(clean, extra)
 
 
 def load_lexicon(path: str | Path | None = None) -> Lexicon:
@@ -129,5 +151,8 @@ def _load_lexicon_cached(path: str) -> Lexicon:
         raise LexiconError(f"lexicon file {path} is not valid TOML: {exc}") from None
     symbols = data.get("symbols")
     if not isinstance(symbols, dict):
-        raise LexiconError(f'lexicon file {path} needs a [symbols] table of `word = "group"` lines')
+        raise LexiconError(
+            f'lexicon file {path} needs a [symbols] table of `word = "group"` lines '
+            '(or `word = ["group", ...]` for several groups)'
+        )
     return lexicon_from_mapping(symbols, source=path)

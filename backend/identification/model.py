@@ -653,7 +653,7 @@ class IdentificationModel:
         self._check_params()
         lexicon = self.lexicon if self.lexicon is not None else load_lexicon()
         if self.association == "manual":
-            groups: list[tuple[str, ...]] = [(lexicon.group(s),) for s in lexicon.symbols]
+            groups: list[tuple[str, ...]] = [lexicon.groups_of(s) for s in lexicon.symbols]
         else:
             available = tuple(
                 g
