@@ -385,6 +385,7 @@ function showFeedback(task, outcome, selected, guess) {
     skip: "You skipped this one",
   };
   setText("feedback-you", you[outcome]);
+  $("feedback-you-swatch").hidden = outcome !== "selected";
   const probability = guess && guess.probabilities ? guess.probabilities[guessId] : undefined;
   const percent = typeof probability === "number" ? `, ${Math.round(probability * 100)} % sure` : "";
   setText("feedback-model", guessId ? `The model's guess (dashed cyan)${percent}` : "The model made no guess");
