@@ -471,7 +471,7 @@ class Pr2:
 
         position, rotation = self.link_pose("head_tilt_joint")
         eye = position + rotation @ _kinect_offset()
-        spec = {"eye": tuple(map(float, eye)), "target": (float(eye[0]), 0.0, 0.0)}
+        spec: dict[str, Any] = {"eye": tuple(map(float, eye)), "target": (float(eye[0]), 0.0, 0.0)}
         spec.update(overrides)
         return CameraSpec(**spec)
 
