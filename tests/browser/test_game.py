@@ -216,7 +216,8 @@ def test_display_name_is_shown_as_text_not_html(page: Any, live_server: Any) -> 
 
 
 def test_phone_width_touch(browser: Any, live_server: Any, screenshot_dir: Path) -> None:
-    """At 390 px wide with touch, a tap selects, nothing overflows sideways, submit works."""
+    """At 390 px wide with touch, a tap selects, nothing overflows sideways, submit works;
+    held sideways (844 x 390), the image and the buttons fit without scrolling."""
     phone = {"width": 390, "height": 844}
     context = browser.new_context(
         viewport=phone, device_scale_factor=2, is_mobile=True, has_touch=True
@@ -236,6 +237,12 @@ def test_phone_width_touch(browser: Any, live_server: Any, screenshot_dir: Path)
         page.wait_for_selector("#feedback:not([hidden])")
         page.screenshot(path=str(screenshot_dir / "game-phone-feedback.png"), full_page=True)
         assert next_task["task_id"] != task["task_id"]
+
+        page.set_viewport_size({"width": 844, "height": 390})  # the phone held sideways
+        for control in ("#stage", "#submit", "#skip"):
+            box = page.locator(control).bounding_box()
+            assert box["y"] + box["height"] <= 390, f"{control} is below the fold sideways"
+        page.screenshot(path=str(screenshot_dir / "game-phone-landscape.png"))
     finally:
         context.close()
 
