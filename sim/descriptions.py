@@ -21,9 +21,10 @@ middle). Each kept set is
 *minimal* (identifies the block and no smaller subset does), *over-specific* (identifies it, but a
 subset already would) or *ambiguous* (fits other blocks about as well). Each environment gets
 :data:`DESCRIPTIONS_PER_ENVIRONMENT` descriptions (29; 40 for the two large category-5
-environments; 660 in all), spread evenly over its blocks, each drawn with a seeded generator from
-the three kinds (45 % minimal, 25 % over-specific, 30 % ambiguous), shorter sets more likely. A set
-is used at most once per block until that block's sets run out.
+environments; 660 in all), all different, spread evenly over its blocks (a block with fewer
+usable sets than its share hands the rest to the block with the most left), each drawn with a
+seeded generator from the three kinds (45 % minimal, 25 % over-specific, 30 % ambiguous),
+shorter sets more likely.
 
 The committed data, ``sim/data/descriptions.json``, is exactly :func:`generate_all` (a test checks
 it); regenerate it with ``python -m sim.descriptions``.
@@ -345,40 +346,65 @@ def _draw(pool: list[Candidate], kind: str, rng: np.random.Generator) -> Candida
     return pool[int(rng.choice(len(pool), p=weights / weights.sum()))]
 
 
-def _pick_for_block(candidates: list[Candidate], quota: int,
-                    rng: np.random.Generator) -> list[Candidate]:
-    unused = {kind: [c for c in candidates if c.kind == kind] for kind in KIND_SHARES}
-    used: dict[str, list[Candidate]] = {kind: [] for kind in KIND_SHARES}
-    kinds, shares = list(KIND_SHARES), np.array(list(KIND_SHARES.values()))
-    picked = []
-    for _ in range(quota):
-        available = np.array([bool(unused[k] or used[k]) for k in kinds])
-        p = shares * available
-        kind = kinds[int(rng.choice(len(kinds), p=p / p.sum()))]
-        pool = unused[kind] or used[kind]  # repeat a set only when the kind has no new one
-        choice = _draw(pool, kind, rng)
-        if pool is unused[kind]:
-            unused[kind].remove(choice)
-            used[kind].append(choice)
-        picked.append(choice)
+def _pick_one(candidates: list[Candidate], taken: set[tuple[str, ...]],
+              rng: np.random.Generator) -> Candidate | None:
+    """One new description for a block: a kind by :data:`KIND_SHARES`, then a set of that kind
+    not yet used in the environment (shorter ones likelier); None if none is left."""
+    pools = {k: [c for c in candidates if c.kind == k and c.symbols not in taken]
+             for k in KIND_SHARES}
+    kinds = list(KIND_SHARES)
+    p = np.array([KIND_SHARES[k] * bool(pools[k]) for k in kinds])
+    if p.sum() == 0:
+        return None
+    kind = kinds[int(rng.choice(len(kinds), p=p / p.sum()))]
+    return _draw(pools[kind], kind, rng)
+
+
+def _pick_distinct(by_block: list[list[Candidate]], quotas: np.ndarray,
+                   rng: np.random.Generator) -> list[Candidate]:
+    """Descriptions for every block, round robin, each text used once per environment; a block
+    whose sets run out hands the rest of its quota to the block with the most left."""
+    remaining = quotas.copy()
+    taken: set[tuple[str, ...]] = set()
+    picked: list[Candidate] = []
+    while remaining.sum() > 0:
+        for block in np.nonzero(remaining)[0]:
+            choice = _pick_one(by_block[block], taken, rng)
+            if choice is None:
+                _hand_over(by_block, remaining, int(block), taken)
+                continue
+            taken.add(choice.symbols)
+            picked.append(choice)
+            remaining[block] -= 1
     return picked
+
+
+def _hand_over(by_block: list[list[Candidate]], remaining: np.ndarray, block: int,
+               taken: set[tuple[str, ...]]) -> None:
+    left = np.array([len({c.symbols for c in cs} - taken) for cs in by_block])
+    left[block] = 0
+    if left.max() <= 0:
+        raise ValueError("the scene has too few distinct descriptions for the count asked")
+    remaining[int(np.argmax(left))] += remaining[block]
+    remaining[block] = 0
 
 
 def generate_descriptions(scene: Scene, seed: int = DESCRIPTION_SEED,
                           count: int | None = None) -> list[Description]:
-    """The seeded descriptions of one scene, several per block, ids ``<scene>-d01`` ..."""
+    """The seeded descriptions of one scene, distinct, several per block, ids ``<scene>-d01``."""
     name = scene.name or "scene"
     rng = _rng(seed, name)
     degrees = symbol_degrees(scene, DESCRIBER)
     candidates = classify_candidates(degrees, candidate_symbol_sets())
     total = description_count(scene) if count is None else count
-    quotas = _quotas(len(scene.blocks), total, rng)
-    picked: list[Candidate] = []
-    for block, quota in enumerate(quotas):
-        mine = [c for c in candidates if c.block == block]
+    by_block = [[c for c in candidates if c.block == b] for b in range(len(scene.blocks))]
+    for block, mine in zip(scene.blocks, by_block, strict=True):
         if not mine:
-            raise ValueError(f"{name}: block {scene.blocks[block].id!r} has no usable description")
-        picked += _pick_for_block(mine, int(quota), rng)
+            raise ValueError(f"{name}: block {block.id!r} has no usable description")
+    try:
+        picked = _pick_distinct(by_block, _quotas(len(scene.blocks), total, rng), rng)
+    except ValueError as exc:
+        raise ValueError(f"{name}: {exc} ({total})") from None
     order = rng.permutation(len(picked))
     return [
         Description(f"{name}-d{i + 1:02d}", name, picked[j].symbols,

@@ -47,6 +47,7 @@ def test_660_descriptions_about_30_per_environment(committed) -> None:
     for descriptions in committed.values():
         assert 25 <= len(descriptions) <= 40
         assert len({d.id for d in descriptions}) == len(descriptions)
+        assert len({d.symbols for d in descriptions}) == len(descriptions), "all different"
 
 
 def test_every_description_uses_lexicon_symbols_and_names_a_real_block(committed, scenes) -> None:
