@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import threading
 import time
+import traceback
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -26,6 +27,7 @@ import pybullet as p
 import viser
 
 from backend.identification.lexicon import DescriptionError, Lexicon, load_lexicon
+from backend.identification.model import IdentificationModel
 from sim import world
 from sim.scene import Scene, load_scene, paper_scene_paths
 from sim.viewer_draw import (
@@ -41,9 +43,15 @@ PHYSICS_DT = 1.0 / 240.0
 POSE_EPSILON = 1e-5
 PLATE_MARGIN = 0.025
 PLATE_HEIGHT = 0.002
-NO_PAPER_SCENE = "(none)"
-CAMERA_POSITION = (1.1, -1.7, 1.0)
-CAMERA_LOOK_AT = (0.0, -0.05, 0.0)
+#: The paper-environment dropdown's first entry (nothing chosen; the scene came from elsewhere).
+CHOOSE_PAPER_SCENE = "(choose)"
+#: The initial camera: front right of the table, looking across it at the robot.
+CAMERA_POSITION = (0.95, 0.85, 0.7)
+CAMERA_LOOK_AT = (-0.05, -0.3, 0.05)
+
+#: Where the viewer gets its identification model at each run: a fixed model, or a callable
+#: returning the current one (e.g. the model registry's), or None when no model exists yet.
+ModelSource = Callable[[], "IdentificationModel | None"]
 
 #: Signature of a block-click hook: block id -> markdown shown in the GUI (issue 6 will plug in
 #: generated descriptions here), or None to show nothing.
@@ -129,14 +137,15 @@ class DemoViewer:
         server: viser.ViserServer,
         scene: Scene,
         *,
-        model_path: Path | None = None,
+        model: IdentificationModel | ModelSource | None = None,
         lexicon: Lexicon | None = None,
         with_robot: bool = True,
+        shadows: bool = True,
         start_threads: bool = True,
     ) -> None:
         self.server = server
         self.lexicon = lexicon or load_lexicon()
-        self.model_path = model_path
+        self.model_source: ModelSource = model if callable(model) else (lambda: model)
         self.with_robot = with_robot
         self.on_block_click: BlockClickHook | None = None
         self.runs_started = 0
@@ -152,6 +161,8 @@ class DemoViewer:
         self.world = build_world(scene, with_robot=with_robot)
         self.urdf = self._add_robot_model()
         self._set_up_camera()
+        # Shadows cost a lot in software WebGL (headless browsers, machines without a GPU).
+        server.scene.configure_default_lights(cast_shadow=shadows)
         self._add_table()
         self._build_gui()
         self._add_block_nodes()
@@ -302,9 +313,10 @@ class DemoViewer:
 
     def _build_scene_gui(self) -> None:
         gui = self.server.gui
-        names = [path.stem for path in paper_scene_paths()] or [NO_PAPER_SCENE]
+        names = [path.stem for path in paper_scene_paths()]
         self.paper_dropdown = gui.add_dropdown(
-            "Paper env.", names, disabled=names == [NO_PAPER_SCENE], hint="load a paper environment"
+            "Paper env.", [CHOOSE_PAPER_SCENE, *names], disabled=not names,
+            hint="load one of the paper's environments e1_1 ... e5_2",
         )
         self.random_button = gui.add_button("New random scene")
         self.reset_button = gui.add_button("Reset", hint="put the blocks and the robot back")
@@ -312,7 +324,9 @@ class DemoViewer:
 
         @self.paper_dropdown.on_update
         def _(_: Any) -> None:
-            self.request_scene(lambda: _paper_scene(self.paper_dropdown.value))
+            name = self.paper_dropdown.value
+            if name != CHOOSE_PAPER_SCENE:
+                self.request_scene(lambda: _paper_scene(name))
 
         @self.random_button.on_click
         def _(_: Any) -> None:
@@ -375,9 +389,11 @@ class DemoViewer:
         def wrapped() -> None:
             try:
                 job()
-            except Exception as exc:  # the GUI must survive any failing run and say why
+            except ValueError as exc:  # bad input or an impossible request: say why
                 self._set_status(f"failed: {exc}")
-                raise
+            except Exception as exc:  # a bug: the view survives it, says so and logs it
+                self._set_status(f"failed: {type(exc).__name__}: {exc}")
+                traceback.print_exc()
             finally:
                 self._busy.release()
 
@@ -402,7 +418,30 @@ class DemoViewer:
     def _run_description(self, symbols: tuple[str, ...]) -> None:
         """Perception, identification, grasp and motion for ``symbols`` (worker thread)."""
         self.clear_overlay()
-        self._set_status("the identification pipeline is not available yet")
+        model = self.model_source()
+        if model is None:
+            self._set_status("no identification model yet: train one, or start with --model FILE")
+            return
+        self._set_status("perception: rendering the head camera")
+        probabilities = self.identify(model, symbols)
+        self.show_probabilities(probabilities)
+        best = max(probabilities, key=probabilities.__getitem__)
+        self._set_status(f"identified **{best}** (P = {probabilities[best]:.2f})")
+
+    def identify(self, model: IdentificationModel, symbols: tuple[str, ...]) -> dict[str, float]:
+        """Render the head camera on the scene, extract objects, and return P(o | D; E).
+
+        The camera sees the scene as loaded (a separate pybullet client without the robot, whose
+        head would fill the view). Objects are named by the block they match (x1, x2, ... else).
+        """
+        from sim.observe import observe_scene
+
+        observation = observe_scene(self.world.scene)
+        environment = observation.environment
+        if environment is None:
+            raise ValueError("the head camera sees no objects on the table")
+        values = model.predict_proba(environment, symbols)
+        return {o: float(v) for o, v in zip(environment.object_ids, values, strict=True)}
 
     # ------------------------------------------------------------------------------ overlays
 
@@ -552,8 +591,9 @@ def start_viewer(
     host: str = "127.0.0.1",
     port: int = 8080,
     scene: Scene | None = None,
-    model_path: Path | None = None,
+    model: IdentificationModel | ModelSource | None = None,
     with_robot: bool = True,
+    shadows: bool = True,
 ) -> DemoViewer:
     """Start a viser server and the live view on it; returns at once (threads keep it running).
 
@@ -564,7 +604,7 @@ def start_viewer(
         server.stop()
         raise OSError(f"port {port} is already in use; stop what uses it or pick another port")
     scene = scene or default_scene()
-    return DemoViewer(server, scene, model_path=model_path, with_robot=with_robot)
+    return DemoViewer(server, scene, model=model, with_robot=with_robot, shadows=shadows)
 
 
 def main(
@@ -575,7 +615,8 @@ def main(
 ) -> None:
     """Run the live view until interrupted."""
     scene = load_scene(scene_path) if scene_path is not None else None
-    viewer = start_viewer(host, port, scene, model_path)
+    model = IdentificationModel.load(model_path) if model_path is not None else None
+    viewer = start_viewer(host, port, scene, model)
     print(f"Deixis live view on http://{host}:{port} (Ctrl-C to stop)", flush=True)
     viewer.serve_forever()
 

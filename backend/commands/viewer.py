@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from backend.cli import CommandError
 
@@ -32,10 +34,45 @@ def _check_port(port: int | None) -> int:
     return port
 
 
-def _check_model(path: Path | None) -> Path | None:
-    if path is not None and not path.is_file():
-        raise CommandError(f"--model {path}: no such file; give a saved model JSON file")
-    return path
+def _model_source(path: Path | None) -> Any:
+    """The model given with --model, else a source reading the database's active model per run."""
+    from backend.identification.model import IdentificationModel, ModelFileError
+
+    if path is None:
+        return active_model_source()
+    try:
+        return IdentificationModel.load(path)
+    except ModelFileError as exc:
+        raise CommandError(str(exc)) from None
+
+
+def active_model_source() -> Callable[[], Any]:
+    """A callable returning the database's active model (None before the first is trained)."""
+    from sqlalchemy.engine import make_url
+    from sqlalchemy.exc import SQLAlchemyError
+
+    from annotation_db.session import make_engine, make_session_factory
+    from backend.services.registry import ModelRegistry
+    from backend.settings import get_settings
+
+    url = get_settings().resolved_database_url
+    database = make_url(url).database
+    registry = ModelRegistry()
+    factory = None
+
+    def current() -> Any:
+        nonlocal factory
+        if make_url(url).get_backend_name() == "sqlite" and not Path(database or "").is_file():
+            return None  # the game has not created the database yet; do not create it here
+        factory = factory or make_session_factory(make_engine(url))
+        try:
+            registry.load_active(factory)
+        except SQLAlchemyError:
+            return None
+        served = registry.current
+        return served.model if served is not None else None
+
+    return current
 
 
 def run(args: argparse.Namespace) -> int:
@@ -44,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     from sim.viewer import start_viewer
 
     port = _check_port(args.port)
-    model = _check_model(args.model)
+    model = _model_source(args.model)
     try:
         scene = load_scene(args.scene) if args.scene is not None else None
     except SceneError as exc:

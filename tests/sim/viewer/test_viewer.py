@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import socket
 from collections.abc import Iterator
 
 import numpy as np
@@ -10,19 +9,12 @@ import pybullet as p
 import pytest
 import viser
 
+from backend.identification.model import IdentificationModel
 from sim.generate import random_scene
 from sim.scene import Scene, parse_scene
 from sim.viewer import DemoViewer
 from sim.viewer_draw import PROBABILITY_ANCHORS, xyzw_to_wxyz
 from sim.world import block_pose
-
-
-def free_port() -> int:
-    """A TCP port that is free on the loopback interface right now."""
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
 
 SCENE = parse_scene(
     {
@@ -36,9 +28,9 @@ SCENE = parse_scene(
 )
 
 
-@pytest.fixture(scope="module")
-def server() -> Iterator[viser.ViserServer]:
-    srv = viser.ViserServer(host="127.0.0.1", port=free_port(), verbose=False)
+@pytest.fixture
+def server(free_port: int) -> Iterator[viser.ViserServer]:
+    srv = viser.ViserServer(host="127.0.0.1", port=free_port, verbose=False)
     yield srv
     srv.stop()
 
@@ -113,12 +105,26 @@ def test_unknown_word_sets_an_error_and_starts_nothing(viewer: DemoViewer) -> No
     assert "empty" in (viewer.error_message or "")
 
 
-def test_a_valid_description_clears_the_error_and_starts_one_run(viewer: DemoViewer) -> None:
+def test_without_a_model_a_run_says_so(viewer: DemoViewer) -> None:
     viewer.submit("tall purple")
     assert viewer.submit("Tall  RED") is True
     assert viewer.error_message is None
     assert viewer.runs_started == 1
-    assert viewer.wait_idle(timeout=120)
+    assert viewer.wait_idle(timeout=60)
+    assert "no identification model" in viewer.status.content
+    assert viewer._overlay == []
+
+
+def test_a_run_draws_the_identification_of_the_described_block(
+    viewer: DemoViewer, synthetic_model: IdentificationModel
+) -> None:
+    viewer.model_source = lambda: synthetic_model
+    assert viewer.submit("tall red") is True
+    assert viewer.wait_idle(timeout=60)
+    assert "identified **a**" in viewer.status.content, viewer.status.content
+    plates = [n.name for n in viewer._overlay if n.name.startswith("/identification/")]
+    assert sorted(plates) == ["/identification/a", "/identification/b", "/identification/c"]
+    assert "| a |" in viewer.probabilities.content
 
 
 def test_probabilities_are_drawn_on_the_blocks(viewer: DemoViewer) -> None:
