@@ -62,3 +62,43 @@ def test_cross_validation_table_has_the_paper_layout(page: Any, live_server: Any
         envs[10:20],
         ["e5_1", "e5_2", None, "γ1", "γ2", "γ3", "γ4", "γ5", None, "average"],
     ]
+
+
+def test_retries_transient_failures_but_not_client_errors(page: Any, live_server: Any) -> None:
+    """503 and 429 are retried with the same body; a 422 is not, and its detail is kept."""
+    answers = {
+        "flaky": [(503, {"detail": "busy"}), (429, {"detail": "slow down"}), (200, {"ok": 1})],
+        "invalid": [(422, {"detail": "outcome is wrong"}), (200, {"ok": 1})],
+    }
+    bodies: dict[str, list[str | None]] = {"flaky": [], "invalid": []}
+
+    def answer(route: Any) -> None:
+        name = route.request.url.rsplit("/", 1)[-1]
+        bodies[name].append(route.request.post_data)
+        status, body = answers[name][len(bodies[name]) - 1]
+        route.fulfill(status=status, json=body)
+
+    page.route("**/api/test/*", answer)
+    script = """async (m) => {
+        const options = {method: "POST", json: {client_id: "same"}};
+        const timing = {delays: [10, 10, 10]};
+        const ok = await m.requestWithRetry("/api/test/flaky", options, timing);
+        let refused = null;
+        try { await m.requestWithRetry("/api/test/invalid", options, timing); }
+        catch (error) { refused = [error.constructor.name, error.status, error.detail]; }
+        return [ok.status, ok.body, refused];
+    }"""
+    result = run_module(page, live_server, "api.js", script, None)
+    assert result == [200, {"ok": 1}, ["ApiError", 422, "outcome is wrong"]]
+    assert bodies["flaky"] == ['{"client_id":"same"}'] * 3
+    assert len(bodies["invalid"]) == 1
+
+
+def test_el_inserts_strings_as_text(page: Any, live_server: Any) -> None:
+    """Markup in a string passed to el() stays text: no element is created from it."""
+    script = """(m, text) => {
+        const node = m.el("p", {class: "x"}, text, " and ", m.el("b", {}, "bold"));
+        return [node.textContent, node.querySelectorAll("img").length, node.children.length];
+    }"""
+    text = "<img src=x onerror=alert(1)>"
+    assert run_module(page, live_server, "dom.js", script, text) == [f"{text} and bold", 0, 1]
