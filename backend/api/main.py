@@ -7,10 +7,12 @@ import contextlib
 import logging
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
+from typing import Any
 
 from fastapi import FastAPI, Request, status
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
+from fastapi.openapi.utils import get_openapi
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.concurrency import run_in_threadpool
@@ -75,6 +77,41 @@ async def _poll_active_model(services: Services) -> None:
             log.exception("checking for a new model version failed")
 
 
+ERROR_SCHEMA = {
+    "type": "object",
+    "title": "Error",
+    "properties": {
+        "detail": {"type": "string", "description": "what is wrong and how to fix it"},
+        "lexicon": {"type": "array", "items": {"type": "string"}},
+    },
+    "required": ["detail"],
+}
+
+
+def _openapi_with_string_errors(app: FastAPI) -> Callable[[], dict[str, Any]]:
+    """The schema with every 4xx documented as ``{"detail": str}``, as the app answers."""
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is None:
+            schema = get_openapi(
+                title=app.title, version=app.version, summary=app.summary, routes=app.routes
+            )
+            schemas = schema.setdefault("components", {}).setdefault("schemas", {})
+            schemas["HTTPValidationError"] = ERROR_SCHEMA
+            schemas["Error"] = ERROR_SCHEMA
+            error = {
+                "description": "an error a person can act on",
+                "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Error"}}},
+            }
+            for path in schema.get("paths", {}).values():
+                for operation in path.values():
+                    operation.setdefault("responses", {}).setdefault("4XX", error)
+            app.openapi_schema = schema
+        return app.openapi_schema
+
+    return openapi
+
+
 def create_app(
     settings: Settings | None = None,
     services: Services | None = None,
@@ -124,4 +161,5 @@ def create_app(
             allow_headers=["Content-Type", "X-Player-Token", "Authorization"],
         )
     app.add_middleware(BodySizeLimit, limit=settings.max_body_bytes)
+    app.openapi = _openapi_with_string_errors(app)  # type: ignore[method-assign]
     return app

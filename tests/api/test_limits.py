@@ -68,3 +68,13 @@ def test_cors_is_closed_by_default(client: TestClient) -> None:
     assert "access-control-allow-origin" not in response.headers
     plain = client.get("/health", headers={"Origin": "https://evil.example"})
     assert "access-control-allow-origin" not in plain.headers
+
+
+def test_openapi_documents_errors_as_the_app_sends_them(client: TestClient) -> None:
+    schema = client.get("/openapi.json").json()
+    error = schema["components"]["schemas"]["HTTPValidationError"]
+    assert error["properties"]["detail"]["type"] == "string"
+    assert all(
+        "4XX" in op["responses"] for path in schema["paths"].values() for op in path.values()
+    )
+    assert client.get("/docs").status_code == 200
