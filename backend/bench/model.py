@@ -106,20 +106,26 @@ def _predict_latency(model: IdentificationModel, quick: bool) -> dict[str, Any]:
     env = random_environment(rng, 10, "latency")
     model.predict_proba(env, "green left")
     calls = 2_000 if quick else 20_000
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     for _ in range(calls):
         model.predict_proba(env, "green left")
     warm = (time.perf_counter() - start) / calls
+    warm_cpu = (time.process_time() - cpu) / calls
     fresh = [random_environment(rng, 10, f"cold{i}") for i in range(200 if quick else 2000)]
     start = time.perf_counter()
     for e in fresh:
         model.predict_proba(e, "green left")
     cold = (time.perf_counter() - start) / len(fresh)
     print(
-        f"   predict_proba, 10 objects: {warm * 1e6:.1f} us (environment features cached), "
+        f"   predict_proba, 10 objects: {warm * 1e6:.1f} us (CPU {warm_cpu * 1e6:.1f} us; "
+        "environment features cached), "
         f"{cold * 1e6:.1f} us (new environment)"
     )
-    return {"predict_us": warm * 1e6, "predict_new_environment_us": cold * 1e6}
+    return {
+        "predict_us": warm * 1e6,
+        "predict_cpu_us": warm_cpu * 1e6,
+        "predict_new_environment_us": cold * 1e6,
+    }
 
 
 def measure_scale(n_environments: int, solvers: tuple[str, ...]) -> dict[str, Any]:
