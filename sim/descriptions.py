@@ -6,12 +6,12 @@ contextual, as people use them (paper section IV-A): a block's position, height,
 size are first ranked within the scene on a 0..1 scale (0 = the leftmost / lowest / thinnest /
 smallest block, 1 = the other extreme; all 0.5 when the scene shows no real difference), then a
 soft threshold says how far from the extreme a block still counts: ``left`` is
-``sigmoid((threshold - u_x) / softness)``. Positions are as seen from the head camera: ``left`` is
-small x, ``top`` is far from the robot (large y, the top of the image). ``tall``/``short`` read
-the block's height, ``thin``/``wide`` its apparent slenderness (width across the view against its
-apparent height), ``small``/``big`` its size (volume, and a long block looks bigger; turning a
-block does not change its size). Colour words read the block's paint, with a tolerance for near
-colours (is wood ``yellow``?).
+``sigmoid((threshold - u_x) / softness)``. Positions are as seen from the head camera, with
+perspective: ``left`` is to the left in its view, ``top`` higher in it (far from the robot).
+``tall``/``short`` read the block's height, ``thin``/``wide`` its apparent slenderness (width
+across the view against its apparent height), ``small``/``big`` its size (volume, and a long block
+looks bigger; turning a block does not change its size). Colour words read the block's paint,
+with a tolerance for near colours (is wood ``yellow``?).
 
 **Descriptions (paper section IV-B-1).** :func:`generate_descriptions` enumerates every set of up
 to four non-contradictory symbols and keeps, for each block, the sets a person could use for it:
@@ -75,6 +75,9 @@ MIN_DEGREE = 1e-3
 POSITION_MIN_RANGE = 0.04  # metres: closer than this, nobody is "more left" than anyone
 GEOMETRY_MIN_RANGE = float(np.log(1.25))  # a 25 % difference is the least people call "bigger"
 APPARENT_HEIGHT_WEIGHTS = (0.6, 0.6)  # image height ~ 0.6 z + 0.6 depth (camera ~45 deg down)
+#: Where people look from: the robot's head camera (eye, target; table frame, metres). Fixed here
+#: so that the committed descriptions do not change when the simulated camera is tuned.
+VIEWPOINT = ((0.0, -0.62, 0.72), (0.0, 0.0, 0.0))
 
 KIND_SHARES = {"minimal": 0.45, "over-specific": 0.25, "ambiguous": 0.30}
 #: Relative preference for a description's number of symbols, per kind.
@@ -153,6 +156,21 @@ def block_colour_name(block: Block) -> str:
     return names[int(np.argmin([np.sum((rgb - np.asarray(COLORS[n])) ** 2) for n in names]))]
 
 
+def _view_positions(scene: Scene) -> dict[str, np.ndarray]:
+    """Where each block's centre appears from :data:`VIEWPOINT`: across (x, to the right) and up
+    (y, towards the image top, i.e. away from the robot), in metres at the table centre's
+    distance, so perspective moves far blocks towards the middle as people see it."""
+    eye, target = (np.asarray(v, dtype=np.float64) for v in VIEWPOINT)
+    forward = (target - eye) / np.linalg.norm(target - eye)
+    right = np.cross(forward, (0.0, 0.0, 1.0))
+    right /= np.linalg.norm(right)
+    up = np.cross(right, forward)
+    centres = np.array([[*b.position, b.size[2] / 2] for b in scene.blocks]) - eye
+    depth = centres @ forward
+    scale = np.linalg.norm(target - eye) / depth
+    return {"x": (centres @ right) * scale, "y": (centres @ up) * scale}
+
+
 def scene_measures(scene: Scene) -> dict[str, np.ndarray]:
     """Each block's raw ground-truth measures (metres, log scales), one array per measure."""
     extents = np.array([_extents(b) for b in scene.blocks])
@@ -161,8 +179,7 @@ def scene_measures(scene: Scene) -> dict[str, np.ndarray]:
     apparent_height = APPARENT_HEIGHT_WEIGHTS[0] * height + APPARENT_HEIGHT_WEIGHTS[1] * depth
     sides = np.array([b.size for b in scene.blocks])
     return {
-        "x": np.array([b.position[0] for b in scene.blocks]),
-        "y": np.array([b.position[1] for b in scene.blocks]),
+        **_view_positions(scene),
         "log_height": np.log(height),
         "slenderness": np.log(width) - 0.5 * np.log(apparent_height),
         "log_size": np.log(sides.prod(axis=1)) + 0.5 * np.log(sides.max(axis=1)),
