@@ -123,15 +123,17 @@ def lexicon_from_mapping(groups: dict[str, object], source: str = "lexicon") -> 
             raise LexiconError(
                 f"{source}: symbol {symbol!r} needs one feature group or a list of distinct ones"
             )
+        checked: list[str] = []
         for group in names:
             if not isinstance(group, str) or group not in FEATURE_GROUPS:
                 raise LexiconError(
                     f"{source}: symbol {symbol!r} has feature group {group!r}; "
                     f"known groups: {', '.join(FEATURE_GROUPS)}"
                 )
-        clean[symbol] = names[0]
-        if len(names) > 1:
-            extra[symbol] = tuple(names[1:])
+            checked.append(group)
+        clean[symbol] = checked[0]
+        if len(checked) > 1:
+            extra[symbol] = tuple(checked[1:])
     return Lexicon(clean, extra)
 
 

@@ -218,90 +218,130 @@ class Design:
 _ANSWER = operator.attrgetter("environment", "description", "selected")
 
 
+@dataclass
+class _Answers:
+    """Distinct answers (environment, description, selection), each with its multiplicity."""
+
+    pair: np.ndarray  # (n_answers,) index of the answer's (environment, description) pair
+    weight: np.ndarray  # (n_answers,) how many identifications gave this answer
+    n_selected: np.ndarray  # (n_answers,) number of distinct objects selected
+    selected_object: np.ndarray  # (sum n_selected,) object indices within the environment
+    pair_environment: np.ndarray  # (n_pairs,)
+    pair_description: list[tuple[str, ...]]  # (n_pairs,) sorted symbols
+
+
+def _group_answers(dataset: Dataset, lexicon: Lexicon, env_names: tuple[str, ...]) -> _Answers:
+    """Count identical answers once (in C) and index them by pair and object."""
+    env_index = {n: i for i, n in enumerate(env_names)}
+    object_index = {
+        n: {o: j for j, o in enumerate(e.object_ids)} for n, e in dataset.environments.items()
+    }
+    parsed: dict[tuple[str, ...], tuple[str, ...]] = {}
+    pair_of: dict[tuple[int, tuple[str, ...]], int] = {}
+    raw_pair: dict[tuple[str, tuple[str, ...]], int] = {}  # before parsing, for speed
+    chosen_of: dict[tuple[str, tuple[str, ...]], tuple[int, ...]] = {}
+    answers = collections.Counter(map(_ANSWER, dataset.identifications))
+    answer_pair: list[int] = []
+    answer_chosen: list[tuple[int, ...]] = []
+    for env_name, description, selected in answers:
+        i = raw_pair.get((env_name, description))
+        if i is None:
+            desc = parsed.get(description)
+            if desc is None:
+                desc = parsed[description] = tuple(sorted(lexicon.parse(description)))
+            i = pair_of.setdefault((env_index[env_name], desc), len(pair_of))
+            raw_pair[(env_name, description)] = i
+        answer_pair.append(i)
+        chosen = chosen_of.get((env_name, selected))
+        if chosen is None:
+            lookup = object_index[env_name]
+            chosen = tuple(sorted({lookup[o] for o in selected}))
+            chosen_of[(env_name, selected)] = chosen
+        answer_chosen.append(chosen)
+    n_selected = np.fromiter(map(len, answer_chosen), dtype=np.int64, count=len(answer_chosen))
+    pair_environment = np.empty(len(pair_of), dtype=np.int64)
+    pair_description: list[tuple[str, ...]] = [()] * len(pair_of)
+    for (e, desc), i in pair_of.items():
+        pair_environment[i] = e
+        pair_description[i] = desc
+    return _Answers(
+        pair=np.asarray(answer_pair, dtype=np.int64),
+        weight=np.fromiter(answers.values(), dtype=np.float64, count=len(answers)),
+        n_selected=n_selected,
+        selected_object=np.fromiter(
+            itertools.chain.from_iterable(answer_chosen),
+            dtype=np.int64,
+            count=int(n_selected.sum()),
+        ),
+        pair_environment=pair_environment,
+        pair_description=pair_description,
+    )
+
+
 def compile_design(
     dataset: Dataset, layout: FeatureLayout, lexicon: Lexicon, floor: float = TARGET_FLOOR
 ) -> Design:
     """Group ``dataset`` into unique pairs and build the sparse design matrix for ``layout``."""
     env_names = tuple(dataset.environments)
-    env_index = {n: i for i, n in enumerate(env_names)}
     envs = [dataset.environments[n] for n in env_names]
-    object_index = [{o: j for j, o in enumerate(e.object_ids)} for e in envs]
-    env_sizes = np.array([e.n_objects for e in envs], dtype=np.int64)
-    symbol_index = {s: i for i, s in enumerate(layout.symbols)}
-    parsed: dict[tuple[str, ...], tuple[str, ...]] = {}
-    pair_of: dict[tuple[int, tuple[str, ...]], int] = {}
-    raw_pair: dict[tuple[str, tuple[str, ...]], int] = {}  # before parsing, for speed
-    chosen_of: dict[tuple[str, tuple[str, ...]], tuple[int, ...]] = {}
-    # Identical answers (environment, description, selection) are counted once, in C.
-    answers = collections.Counter(map(_ANSWER, dataset.identifications))
-    ident_pair: list[int] = []
-    ident_chosen: list[tuple[int, ...]] = []
-    for env_name, description, selected in answers:
-        key = (env_name, description)
-        i = raw_pair.get(key)
-        if i is None:
-            desc = parsed.get(description)
-            if desc is None:
-                desc = parsed[description] = tuple(sorted(lexicon.parse(description)))
-            i = raw_pair[key] = pair_of.setdefault((env_index[env_name], desc), len(pair_of))
-        ident_pair.append(i)
-        key = (env_name, selected)
-        chosen = chosen_of.get(key)
-        if chosen is None:
-            lookup = object_index[env_index[env_name]]
-            chosen = chosen_of[key] = tuple(sorted({lookup[o] for o in selected}))
-        ident_chosen.append(chosen)
-    weight = np.fromiter(answers.values(), dtype=np.float64, count=len(answers))
-    n_selected = np.fromiter(map(len, ident_chosen), dtype=np.int64, count=len(ident_chosen))
-    sel_object = np.fromiter(
-        itertools.chain.from_iterable(ident_chosen), dtype=np.int64, count=int(n_selected.sum())
-    )
-    sel_ident = np.repeat(np.arange(n_selected.size), n_selected)
-
-    n_pairs = len(pair_of)
-    pair_environment = np.empty(n_pairs, dtype=np.int64)
-    pair_description: list[tuple[str, ...]] = [()] * n_pairs
-    for (e, desc), i in pair_of.items():
-        pair_environment[i] = e
-        pair_description[i] = desc
-    ident_pair_arr = np.asarray(ident_pair, dtype=np.int64)
-    count = np.bincount(ident_pair_arr, weights=weight, minlength=n_pairs)
-    lengths = env_sizes[pair_environment]
+    answers = _group_answers(dataset, lexicon, env_names)
+    n_pairs = len(answers.pair_description)
+    lengths = np.array([e.n_objects for e in envs], dtype=np.int64)[answers.pair_environment]
     pair_start = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
-    n_rows = int(pair_start[-1])
     row_pair = np.repeat(np.arange(n_pairs), lengths)
-    row_object = _ragged_arange(lengths)
-
-    # Summed targets (distinct answers weighted by how often they were given): each puts `floor`
-    # on every object, plus (selected_mass - floor) on each object it selected
-    # (dataset.selected_mass is the one formula).
-    k = n_selected.astype(np.float64)
-    n_obj = lengths[ident_pair_arr].astype(np.float64)
-    mass = selected_mass(n_obj, k, floor)
-    sel_rows = pair_start[ident_pair_arr[sel_ident]] + sel_object
-    target_sum = count[row_pair] * floor
-    sel_weight = weight[sel_ident]
-    target_sum += np.bincount(
-        sel_rows, weights=(mass[sel_ident] - floor) * sel_weight, minlength=n_rows
+    count = np.bincount(answers.pair, weights=answers.weight, minlength=n_pairs)
+    target_sum, selected_count, neg_entropy = _summed_targets(
+        answers, lengths, pair_start, count[row_pair], floor
     )
-    selected_count = np.bincount(sel_rows, weights=sel_weight, minlength=n_rows)
-    per_ident = xlogy(k * mass, mass) + xlogy((n_obj - k) * floor, floor)
-    neg_entropy = np.bincount(ident_pair_arr, weights=per_ident * weight, minlength=n_pairs)
-
-    phi = _design_matrix(layout, envs, pair_environment, pair_description, pair_start, symbol_index)
+    symbol_index = {s: i for i, s in enumerate(layout.symbols)}
     return Design(
-        phi=phi,
+        phi=_design_matrix(
+            layout,
+            envs,
+            answers.pair_environment,
+            answers.pair_description,
+            pair_start,
+            symbol_index,
+        ),
         pair_start=pair_start,
         row_pair=row_pair,
-        row_object=row_object,
+        row_object=_ragged_arange(lengths),
         target_sum=target_sum,
         selected_count=selected_count,
         count=count,
         neg_entropy=neg_entropy,
-        pair_environment=pair_environment,
-        pair_description=pair_description,
+        pair_environment=answers.pair_environment,
+        pair_description=answers.pair_description,
         environment_names=env_names,
     )
+
+
+def _summed_targets(
+    answers: _Answers,
+    lengths: np.ndarray,
+    pair_start: np.ndarray,
+    row_count: np.ndarray,
+    floor: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per row: sum_a p_a(o) and how many selected it; per pair: sum_a sum_o p_a log p_a.
+
+    Every identification puts ``floor`` on every object plus (selected_mass - floor) on each
+    object it selected (:func:`dataset.selected_mass` is the one formula), weighted by how often
+    the answer was given.
+    """
+    n_rows, n_pairs = int(pair_start[-1]), lengths.size
+    k = answers.n_selected.astype(np.float64)
+    n_obj = lengths[answers.pair].astype(np.float64)
+    mass = selected_mass(n_obj, k, floor)
+    owner = np.repeat(np.arange(k.size), answers.n_selected)  # answer of each selected object
+    rows = pair_start[answers.pair[owner]] + answers.selected_object
+    weight = answers.weight[owner]
+    target_sum = row_count * floor
+    target_sum += np.bincount(rows, weights=(mass[owner] - floor) * weight, minlength=n_rows)
+    selected_count = np.bincount(rows, weights=weight, minlength=n_rows)
+    per_answer = xlogy(k * mass, mass) + xlogy((n_obj - k) * floor, floor)
+    neg_entropy = np.bincount(answers.pair, weights=per_answer * answers.weight, minlength=n_pairs)
+    return target_sum, selected_count, neg_entropy
 
 
 def _design_matrix(
