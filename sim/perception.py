@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
+from scipy.ndimage import find_objects
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
@@ -36,7 +37,7 @@ class ExtractionParams:
     neighbour_distance: float = 0.008  # neighbouring pixels closer than this in 3D are connected
     min_cluster_pixels: int = 12  # smaller, isolated clusters are noise
     fragment_pixels: int = 40  # smaller clusters touching a larger one are its fragments
-    attach_distance: float = 0.02  # a fragment joins a large cluster it touches this close
+    attach_distance: float = 0.03  # a fragment joins an object it touches this close
     extrude_to_table: bool = True  # add each cluster's footprint on the plane to its hull
     exclude_others: bool = True  # leave pixels of other objects out of each hull mask
     seed: int = 0  # RANSAC's random stream
@@ -259,10 +260,11 @@ def _cluster_labels(
 ) -> np.ndarray:
     """Cluster label of every pixel (-1: noise): components of pixels whose points are close.
 
-    Pixels on a face seen at a grazing angle are far apart in 3D and can form thin fragments of
-    their own; a component smaller than ``fragment_pixels`` that touches a larger one within
-    ``attach_distance`` joins it. Other small components are objects of their own if they have
-    at least ``min_cluster_pixels`` pixels (a 1.5 cm cube far away), else noise.
+    Pixels on a face seen at a grazing angle are far apart in 3D and can form fragments of their
+    own. A fragment (fewer than ``fragment_pixels`` pixels, or a thin strip of any size) that
+    touches a larger object within ``attach_distance`` joins it; otherwise a small solid one is an
+    object if it has ``min_cluster_pixels`` pixels (a 1 cm cube far away has about 20), and a
+    strip is noise.
     """
     src, dst, dist2 = _neighbour_edges(shape, us, vs, points)
     close = dist2 < params.neighbour_distance**2
@@ -272,44 +274,39 @@ def _cluster_labels(
     )
     labels = connected_components(graph, directed=False)[1]
     counts = np.bincount(labels)
-    small = counts[labels] < params.fragment_pixels
-    touch = (small[src] != small[dst]) & (dist2 < params.attach_distance**2)
-    fragment = np.where(small[src[touch]], labels[src[touch]], labels[dst[touch]])
-    host = np.where(small[src[touch]], labels[dst[touch]], labels[src[touch]])
-    stands_alone = _compact(labels, counts, us, vs, params)
-    hosted = stands_alone[host]
-    fragment, host = fragment[hosted], host[hosted]
-    order = np.argsort(dist2[touch][hosted])[::-1]  # the nearest host is written last and wins
+    strip = _strips(shape, labels, counts, us, vs)
+    fragment_label = (counts < params.fragment_pixels) | strip
+    # Hosts are large, solid components; a small solid one that touches no host is a small block.
+    host_label = ~fragment_label & (counts >= params.min_cluster_pixels)
+    stands_alone = ~strip & (counts >= params.min_cluster_pixels)
+    frag = fragment_label[labels]
+    alone = host_label[labels]
+    touch = ((frag[src] & alone[dst]) | (frag[dst] & alone[src])) & (
+        dist2 < params.attach_distance**2
+    )
+    fragment = np.where(frag[src[touch]], labels[src[touch]], labels[dst[touch]])
+    host = np.where(frag[src[touch]], labels[dst[touch]], labels[src[touch]])
+    order = np.argsort(dist2[touch])[::-1]  # the nearest host is written last and wins
     adopt = np.where(stands_alone, np.arange(counts.size), -1)
     adopt[fragment[order]] = host[order]
     return adopt[labels]
 
 
-def _compact(
-    labels: np.ndarray, counts: np.ndarray, us: np.ndarray, vs: np.ndarray, params: ExtractionParams
+def _strips(
+    shape: tuple[int, int], labels: np.ndarray, counts: np.ndarray, us: np.ndarray, vs: np.ndarray
 ) -> np.ndarray:
-    """Which components may stand alone: large ones, and small ones that are blobs, not strips.
+    """Which components are thin strips: about as many pixels as their bounding box is long.
 
-    A strip of a grazing face left over by fragment attachment has about as many pixels as its
-    bounding box is long; a small block seen whole fills its box.
+    A block seen whole fills its box (even a 1 cm x 12 cm bar has a few pixels per row); the
+    leftover column of a face seen edge-on does not.
     """
-    enough = counts >= params.min_cluster_pixels
-    ok = enough & (counts >= params.fragment_pixels)
-    small = np.nonzero(enough & ~ok)[0]
-    if small.size == 0:
-        return ok
-    members = np.isin(labels, small)
-    lab, u, v = labels[members], us[members], vs[members]
-    extent = np.zeros((counts.size, 4), dtype=np.int64)
-    extent[:, 0::2] = np.iinfo(np.int64).max
-    extent[:, 1::2] = -1
-    np.minimum.at(extent[:, 0], lab, u)
-    np.maximum.at(extent[:, 1], lab, u)
-    np.minimum.at(extent[:, 2], lab, v)
-    np.maximum.at(extent[:, 3], lab, v)
-    longest = np.maximum(extent[small, 1] - extent[small, 0], extent[small, 3] - extent[small, 2])
-    ok[small] = counts[small] >= 2.5 * (longest + 1)
-    return ok
+    label_image = np.zeros(shape, dtype=np.int32)
+    label_image[vs, us] = labels + 1
+    boxes = find_objects(label_image, max_label=counts.size)
+    longest = np.array(
+        [max(b[0].stop - b[0].start, b[1].stop - b[1].start) if b else 0 for b in boxes]
+    )
+    return counts < 2.5 * longest
 
 
 def _hull_mask(

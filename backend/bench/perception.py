@@ -100,6 +100,33 @@ def _perception(paths: list[Path], quick: bool) -> dict[str, Any]:
     }
 
 
+def _generated_scores(count: int) -> dict[str, Any]:
+    """Extraction scores on seeded random scenes of 3-10 blocks (``sim.generate``)."""
+    from sim.generate import random_scene
+    from sim.observe import observe_scene
+
+    blocks = missed = merged = extra = 0
+    ious: list[float] = []
+    for seed in range(count):
+        rng = np.random.default_rng(seed)
+        scene = random_scene(rng, int(rng.integers(3, 11)))
+        observation = observe_scene(scene)
+        blocks += len(scene.blocks)
+        missed += len(observation.missed)
+        merged += len(observation.merged)
+        extra += len(observation.objects) - len(observation.matches)
+        ious += list(observation.iou.values())
+    return {
+        "scenes": count,
+        "blocks": blocks,
+        "missed": missed,
+        "merged_objects": merged,
+        "unmatched_objects": extra,
+        "median_iou": float(np.median(ious)),
+        "min_iou": float(np.min(ious)),
+    }
+
+
 def _synthetic_model(folder: Path) -> Path:
     from backend.identification.model import IdentificationModel
     from backend.identification.synthetic import random_dataset
@@ -154,6 +181,14 @@ def run(quick: bool) -> dict[str, Any]:
         f"extraction median {figures['extract_ms_median']:.1f} ms "
         f"(p90 {figures['extract_ms_p90']:.1f} ms; CPU time median "
         f"{figures['extract_cpu_ms_median']:.1f} ms; load average {figures['load_average']:.1f})"
+    )
+    generated = _generated_scores(5 if quick else 50)
+    figures["generated"] = generated
+    print(
+        f"   {generated['scenes']} random scenes (seeds 0..{generated['scenes'] - 1}), "
+        f"{generated['blocks']} blocks: missed {generated['missed']}, merged objects "
+        f"{generated['merged_objects']}, unmatched objects {generated['unmatched_objects']}, "
+        f"IoU median {generated['median_iou']:.3f}, min {generated['min_iou']:.3f}"
     )
     figures["identify"] = _identify_end_to_end(paths[0], quick)
     ident = figures["identify"]
