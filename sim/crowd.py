@@ -189,3 +189,39 @@ def paper_scenes() -> dict[str, Scene]:
     """The 22 paper scenes by name."""
     scenes = (load_scene(p) for p in paper_scene_paths())
     return {s.name or "": s for s in scenes}
+
+
+def agreement_summary(
+    answers: Sequence[Identification], descriptions: Mapping[str, Sequence[Description]]
+) -> dict[int, dict[str, float]]:
+    """Per category: how alike the crowd answers (share agreeing with the most common selection),
+    how often the intended block is selected, mean selection size, share of single-block picks."""
+    intended = {(n, d.symbols): d.intended for n, ds in descriptions.items() for d in ds}
+    groups: dict[tuple[str, tuple[str, ...]], list[tuple[str, ...]]] = {}
+    for a in answers:
+        groups.setdefault((a.environment, a.description), []).append(a.selected)
+    rows: dict[int, list[tuple[float, float, float, float]]] = {}
+    for (env, symbols), selections in groups.items():
+        sets = [frozenset(s) for s in selections]
+        modal = max(sets.count(s) for s in sets) / len(sets)
+        hit = float(np.mean([intended[(env, symbols)] in s for s in sets]))
+        size = float(np.mean([len(s) for s in sets]))
+        single = float(np.mean([len(s) == 1 for s in sets]))
+        rows.setdefault(int(env[1]) if env[1].isdigit() else 0, []).append(
+            (modal, hit, size, single)
+        )
+    keys = ("modal_agreement", "intended_selected", "mean_selected", "single_block")
+    return {
+        c: dict(zip(keys, np.mean(np.array(v), axis=0).round(3).tolist(), strict=True))
+        for c, v in sorted(rows.items())
+    }
+
+
+if __name__ == "__main__":
+    _descriptions = load_descriptions()
+    _answers = crowd_identifications(descriptions=_descriptions)
+    print(f"{len(_answers)} synthetic identifications by {N_ANNOTATORS} simulated annotators")
+    print("category  modal agreement  intended selected  mean selected  single block")
+    for _c, _s in agreement_summary(_answers, _descriptions).items():
+        print(f"{_c:>8}  {_s['modal_agreement']:>15.0%}  {_s['intended_selected']:>17.0%}  "
+              f"{_s['mean_selected']:>13.2f}  {_s['single_block']:>12.0%}")

@@ -272,3 +272,10 @@ def seed_observations(data_dir: Path | None = None, progress: bool = True) -> li
 def seed_descriptions() -> dict[str, list[Description]]:
     """The committed descriptions by environment (each with the block its writer meant)."""
     return load_descriptions()
+
+
+if __name__ == "__main__":
+    _path = seed_dataset_path()
+    _report = json.loads(_path.read_text(encoding="utf-8"))["report"]
+    print(_path)
+    print(json.dumps(_report))

@@ -10,6 +10,7 @@ import pytest
 from sim.crowd import (
     N_ANNOTATORS,
     Annotator,
+    agreement_summary,
     annotate,
     crowd_identifications,
     make_crowd,
@@ -138,3 +139,13 @@ def test_unknown_symbols_are_rejected() -> None:
     )
     with pytest.raises(ValueError, match="does not know"):
         annotate(make_crowd(1)[0], scene, ["round"], np.random.default_rng(0))
+
+
+def test_agreement_is_highest_on_simple_scenes_and_lowest_on_crowded_ones(
+    answers, descriptions
+) -> None:
+    summary = agreement_summary(answers, descriptions)
+    assert sorted(summary) == [1, 2, 3, 4, 5]
+    assert summary[1]["modal_agreement"] > summary[5]["modal_agreement"]
+    assert summary[1]["mean_selected"] < summary[5]["mean_selected"]
+    assert all(0.8 < s["intended_selected"] <= 1.0 for s in summary.values())
