@@ -118,10 +118,11 @@ class Selection(Base):
     __table_args__ = (
         CheckConstraint("outcome IN ('selected', 'none', 'skip')", name="outcome"),
         Index("ix_selections_task_synthetic", "task_id", "synthetic"),
+        Index("ix_selections_player_task", "player_id", "task_id"),
     )
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
-    player_id: Mapped[str] = mapped_column(ForeignKey("players.id"), index=True)
+    player_id: Mapped[str] = mapped_column(ForeignKey("players.id"))
     task_id: Mapped[int] = mapped_column(ForeignKey("tasks.id"))
     outcome: Mapped[str] = mapped_column(String(10))
     selected: Mapped[list[str]] = mapped_column(JSON)

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 CONNECTIONS = 32
+N_PLAYERS = 25  # the server allows 30 new players per minute per client address
 
 _REPORT_LUA = """
 done = function(summary, latency, requests)
@@ -52,13 +53,15 @@ setup = function(thread)
   thread:set("thread_id", #threads + 1)
   table.insert(threads, thread)
 end
+local tokens = {{{tokens}}}
 request = function()
   counter = counter + 1
+  local token = tokens[(counter + thread_id) % #tokens + 1]
   local body = string.format(
     '{{"task_id": {task_id}, "outcome": "selected", "selected": ["a"], '
     .. '"client_id": "bench-%d-%d"}}', thread_id, counter)
   return wrk.format("POST", "/api/selections",
-    {{["Content-Type"] = "application/json", ["X-Player-Token"] = "{token}"}}, body)
+    {{["Content-Type"] = "application/json", ["X-Player-Token"] = token}}, body)
 end
 response = function(status, headers, body)
   if status == 201 then created = created + 1 end
@@ -179,23 +182,101 @@ def _identify_vs_trivial(base: str, seconds: int, label: str) -> dict[str, Any]:
 
 
 def _submits(base: str, data_dir: Path, seconds: int) -> dict[str, Any]:
-    player = _request(f"{base}/api/players", {"display_name": "bench"})
-    headers = {"X-Player-Token": player["token"]}
-    task_id = _request(f"{base}/api/tasks/next", headers=headers)["task_id"]
+    tokens = [
+        _request(f"{base}/api/players", {"display_name": f"bench {i}"})["token"]
+        for i in range(N_PLAYERS)
+    ]
+    task_id = _request(f"{base}/api/tasks/next", headers={"X-Player-Token": tokens[0]})["task_id"]
     before, _ = _count_human_selections(data_dir)
-    script = _SUBMIT_LUA.format(task_id=task_id, token=player["token"])
+    script = _SUBMIT_LUA.format(task_id=task_id, tokens=", ".join(f'"{t}"' for t in tokens))
     submit = _wrk(f"{base}/api/selections", script, seconds)
     time.sleep(0.5)  # let in-flight requests finish
     rows, distinct = _count_human_selections(data_dir)
     rows -= before
     distinct -= before
     lost = max(0, int(submit["CREATED"]) - rows)
-    _print("POST /api/selections", submit)
+    _print(f"POST /api/selections ({N_PLAYERS} players)", submit)
     print(
         f"   acknowledged {int(submit['CREATED'])}, stored {rows} (distinct client ids "
         f"{distinct}): lost {lost}, duplicated {rows - distinct} (target >= 1000/s)"
     )
     return {"submit": submit, "stored": rows, "lost": lost, "duplicated": rows - distinct}
+
+
+async def _asgi_post(app: Any, path: str, body: bytes) -> int:
+    """One POST straight through the ASGI app (no sockets), returning the status."""
+    scope = {
+        "type": "http",
+        "method": "POST",
+        "path": path,
+        "raw_path": path.encode(),
+        "query_string": b"",
+        "http_version": "1.1",
+        "scheme": "http",
+        "root_path": "",
+        "server": ("127.0.0.1", 80),
+        "client": ("127.0.0.1", 1),
+        "headers": [
+            (b"content-type", b"application/json"),
+            (b"content-length", str(len(body)).encode()),
+        ],
+    }
+    messages = [{"type": "http.request", "body": body, "more_body": False}]
+    statuses: list[int] = []
+
+    async def receive() -> dict[str, Any]:
+        return messages.pop() if messages else {"type": "http.disconnect"}
+
+    async def send(message: dict[str, Any]) -> None:
+        if message["type"] == "http.response.start":
+            statuses.append(message["status"])
+
+    await app(scope, receive, send)
+    return statuses[0]
+
+
+def _in_process(data_dir: Path, n: int) -> dict[str, float]:
+    """Per-request time of trivial vs /identify through the app itself, without the network.
+
+    Sequential and interleaved, so it shows the app's own cost even on a busy machine.
+    """
+    import asyncio
+    import statistics
+
+    from backend.api.main import create_app
+    from backend.services.bootstrap import start_services
+    from backend.settings import Settings
+
+    settings = Settings(data_dir=data_dir, seed_source="fixture", identify_cache_size=0)
+    services = start_services(settings, say=lambda _m: None)
+    app = create_app(settings, services=services)
+
+    @app.post("/bench/trivial")
+    async def trivial(body: dict[str, object]) -> dict[str, bool]:
+        return {"ok": True}
+
+    env_id = sorted(services.catalog.environments)[0]
+    body = json.dumps({"description": "green left", "environment_id": env_id}).encode()
+    timings: dict[str, list[float]] = {"/bench/trivial": [], "/identify": []}
+
+    async def measure() -> None:
+        async with app.router.lifespan_context(app):
+            for _ in range(5):
+                for path, samples in timings.items():
+                    start = time.perf_counter()
+                    for _ in range(n):
+                        assert await _asgi_post(app, path, body) == 200
+                    samples.append((time.perf_counter() - start) / n * 1e6)
+
+    asyncio.run(measure())
+    services.close()
+    trivial_us = statistics.median(timings["/bench/trivial"])
+    identify_us = statistics.median(timings["/identify"])
+    print(
+        f"   in-process, no sockets: trivial {trivial_us:.0f} us, /identify {identify_us:.0f} us"
+        f" per request (median of 5 x {n}; ratio {trivial_us / identify_us:.2f})"
+    )
+    return {"trivial_us": trivial_us, "identify_us": identify_us}
 
 
 def run(quick: bool) -> dict[str, Any]:
@@ -208,6 +289,7 @@ def run(quick: bool) -> dict[str, Any]:
     seed = "fixture" if quick else "auto"
     results: dict[str, Any] = {}
     try:
+        results["in_process"] = _in_process(data_dir / "in-process", 300 if quick else 2000)
         for label, cache_size in (("computed every time", 0), ("answer cache on", 4096)):
             port = _free_port()
             base = f"http://127.0.0.1:{port}"

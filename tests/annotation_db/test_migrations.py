@@ -53,3 +53,21 @@ def test_sqlite_runs_in_wal_mode_with_normal_sync_and_a_busy_timeout(engine: Eng
 def test_client_id_is_unique_in_the_schema(engine: Engine) -> None:
     uniques = inspect(engine).get_unique_constraints("selections")
     assert any(u["column_names"] == ["client_id"] for u in uniques)
+
+
+def test_upgrade_keeps_the_data_of_an_older_revision(tmp_path: Path) -> None:
+    engine = make_engine(f"sqlite:///{tmp_path / 'old.db'}")
+    upgrade(engine, "0001")
+    with engine.begin() as connection:
+        connection.execute(
+            text(
+                "INSERT INTO players (id, display_name, synthetic, created_at) "
+                "VALUES ('p1', 'kept', 0, '2026-01-01 00:00:00')"
+            )
+        )
+    upgrade(engine)
+    with engine.connect() as connection:
+        assert connection.execute(text("SELECT display_name FROM players")).scalar() == "kept"
+    indexes = {i["name"] for i in inspect(engine).get_indexes("selections")}
+    assert "ix_selections_player_task" in indexes
+    engine.dispose()
