@@ -47,48 +47,93 @@ def _zscore(values: np.ndarray, floor: float) -> np.ndarray:
     return (values - values.mean()) / max(float(values.std()), floor)
 
 
-def _horizontal(env: Environment) -> np.ndarray:
-    x = env.column("x")
-    return np.column_stack([_zscore(x, 0.02), x - 0.5])
+class _OneEnvironment:
+    """The objects of one environment, as the feature maps see them."""
+
+    __slots__ = ("env",)
+
+    def __init__(self, env: Environment) -> None:
+        self.env = env
+
+    def column(self, name: str) -> np.ndarray:
+        """Raw feature ``name`` of every object."""
+        return self.env.column(name)
+
+    def z(self, values: np.ndarray, floor: float) -> np.ndarray:
+        """``values`` standardised within the environment."""
+        return _zscore(values, floor)
 
 
-def _vertical(env: Environment) -> np.ndarray:
-    y = env.column("y")
-    return np.column_stack([_zscore(y, 0.02), y - 0.5])
+class _ManyEnvironments:
+    """The objects of several environments stacked in order; z-scores stay per environment."""
+
+    def __init__(self, envs: Sequence[Environment]) -> None:
+        self.envs = envs
+        sizes = np.array([e.n_objects for e in envs], dtype=np.int64)
+        self._starts = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64)
+        self._segment = np.repeat(np.arange(sizes.size), sizes)
+        self._n = sizes.astype(np.float64)
+        self._single = (sizes < 2)[self._segment]
+
+    def column(self, name: str) -> np.ndarray:
+        """Raw feature ``name`` of every object of every environment."""
+        return np.concatenate([e.column(name) for e in self.envs])
+
+    def z(self, values: np.ndarray, floor: float) -> np.ndarray:
+        """``values`` standardised within each environment (two-pass, like ``np.std``)."""
+        mean = np.add.reduceat(values, self._starts) / self._n
+        deviation = values - mean[self._segment]
+        std = np.sqrt(np.add.reduceat(deviation * deviation, self._starts) / self._n)
+        out = deviation / np.maximum(std, floor)[self._segment]
+        out[self._single] = 0.0
+        return out
 
 
-def _shape(env: Environment) -> np.ndarray:
-    w, h = env.column("width"), env.column("height")
+Objects = _OneEnvironment | _ManyEnvironments
+
+
+def _horizontal(v: Objects) -> np.ndarray:
+    x = v.column("x")
+    return np.column_stack([v.z(x, 0.02), x - 0.5])
+
+
+def _vertical(v: Objects) -> np.ndarray:
+    y = v.column("y")
+    return np.column_stack([v.z(y, 0.02), y - 0.5])
+
+
+def _shape(v: Objects) -> np.ndarray:
+    w, h = v.column("width"), v.column("height")
     aspect = np.log(np.maximum(w, 1e-6) / np.maximum(h, 1e-6))
-    return np.column_stack([_zscore(w, 0.005), _zscore(h, 0.005), aspect])
+    return np.column_stack([v.z(w, 0.005), v.z(h, 0.005), aspect])
 
 
-def _size(env: Environment) -> np.ndarray:
-    return _zscore(np.log(np.maximum(env.column("area"), 1e-9)), 0.05)[:, None]
+def _size(v: Objects) -> np.ndarray:
+    return v.z(np.log(np.maximum(v.column("area"), 1e-9)), 0.05)[:, None]
 
 
-def _hue(env: Environment) -> np.ndarray:
-    h, s = env.column("hue"), env.column("hue_strength")
+def _hue(v: Objects) -> np.ndarray:
+    h, s = v.column("hue"), v.column("hue_strength")
     return np.column_stack([s * np.cos(h), s * np.sin(h), s * np.cos(2 * h), s * np.sin(2 * h)])
 
 
-def _lightness(env: Environment) -> np.ndarray:
-    light = env.column("lightness")
-    return np.column_stack([light, _zscore(light, 0.02)])
+def _lightness(v: Objects) -> np.ndarray:
+    light = v.column("lightness")
+    return np.column_stack([light, v.z(light, 0.02)])
 
 
-def _height_3d(env: Environment) -> np.ndarray:
-    return _zscore(env.column("height_3d"), 0.005)[:, None]
+def _height_3d(v: Objects) -> np.ndarray:
+    return v.z(v.column("height_3d"), 0.005)[:, None]
 
 
-def _footprint_3d(env: Environment) -> np.ndarray:
+def _footprint_3d(v: Objects) -> np.ndarray:
     return np.column_stack(
-        [_zscore(env.column("extent_long"), 0.005), _zscore(env.column("extent_short"), 0.005)]
+        [v.z(v.column("extent_long"), 0.005), v.z(v.column("extent_short"), 0.005)]
     )
 
 
-def _volume_3d(env: Environment) -> np.ndarray:
-    return _zscore(np.log(np.maximum(env.column("volume"), 1e-12)), 0.05)[:, None]
+def _volume_3d(v: Objects) -> np.ndarray:
+    return v.z(np.log(np.maximum(v.column("volume"), 1e-12)), 0.05)[:, None]
 
 
 @dataclass(frozen=True)
@@ -98,12 +143,20 @@ class FeatureGroup:
     name: str
     requires: tuple[str, ...]
     outputs: tuple[str, ...]
-    compute: Callable[[Environment], np.ndarray]
+    function: Callable[[Objects], np.ndarray]
 
     @property
     def size(self) -> int:
         """Number of features the group produces."""
         return len(self.outputs)
+
+    def compute(self, env: Environment) -> np.ndarray:
+        """The group's features of every object of ``env``, shape (n_objects, size)."""
+        return self.function(_OneEnvironment(env))
+
+    def compute_many(self, envs: Sequence[Environment]) -> np.ndarray:
+        """The same for several environments at once, rows stacked in order."""
+        return self.function(_ManyEnvironments(envs))
 
 
 FEATURE_GROUPS: dict[str, FeatureGroup] = {
@@ -132,6 +185,12 @@ FEATURE_GROUPS: dict[str, FeatureGroup] = {
 def group_features(env: Environment, groups: Sequence[str]) -> np.ndarray:
     """Concatenated features of ``groups`` for every object, shape (n_objects, sum of sizes)."""
     return np.column_stack([FEATURE_GROUPS[g].compute(env) for g in groups])
+
+
+def group_features_many(envs: Sequence[Environment], groups: Sequence[str]) -> np.ndarray:
+    """:func:`group_features` of several environments, rows stacked in order (vectorised)."""
+    objects = _ManyEnvironments(envs)
+    return np.column_stack([FEATURE_GROUPS[g].function(objects) for g in groups])
 
 
 # ----------------------------------------------------------------------------- raw features

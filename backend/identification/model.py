@@ -44,7 +44,7 @@ from backend.identification.environment import (
     Environment,
     InvalidEnvironmentError,
 )
-from backend.identification.features import FEATURE_GROUPS
+from backend.identification.features import FEATURE_GROUPS, group_features_many
 from backend.identification.lexicon import Lexicon, LexiconError, lexicon_from_mapping, load_lexicon
 
 MODEL_FORMAT = "deixis.identification-model"
@@ -117,6 +117,18 @@ class FeatureLayout:
 
     def features(self, env: Environment) -> np.ndarray:
         """The concatenated group features of ``env``, shape (n_objects, n_features)."""
+        self._check(env)
+        return np.column_stack([FEATURE_GROUPS[g].compute(env) for g in self.groups])
+
+    def features_many(self, envs: Sequence[Environment]) -> np.ndarray:
+        """:meth:`features` of several environments at once, rows stacked in order."""
+        for env in envs:
+            self._check(env)
+        if not envs:
+            return np.zeros((0, self.n_features))
+        return group_features_many(envs, self.groups)
+
+    def _check(self, env: Environment) -> None:
         if env.n_objects == 0:
             raise InvalidEnvironmentError(f"{env.name}: {EMPTY_ENVIRONMENT}")
         missing = [g for g in self.groups for r in FEATURE_GROUPS[g].requires if not env.has(r)]
@@ -126,7 +138,6 @@ class FeatureLayout:
                 f"{', '.join(sorted(set(missing)))} "
                 f"that the model uses; present: {', '.join(env.feature_names)}"
             )
-        return np.column_stack([FEATURE_GROUPS[g].compute(env) for g in self.groups])
 
     def feature_maps(self) -> dict[str, list[dict[str, str]]]:
         """Each symbol's parameters as (group, feature name), JSON-ready."""
@@ -353,9 +364,8 @@ def _design_matrix(
     symbol_index: dict[str, int],
 ) -> sp.csr_matrix:
     """Phi with one row per (pair, object): phi_s(o; E) in the parameter columns of s in D."""
-    feats = [layout.features(e) for e in envs]
-    env_offset = np.concatenate([[0], np.cumsum([f.shape[0] for f in feats])]).astype(np.int64)
-    all_features = np.vstack(feats) if feats else np.zeros((0, layout.n_features))
+    env_offset = np.concatenate([[0], np.cumsum([e.n_objects for e in envs])]).astype(np.int64)
+    all_features = layout.features_many(envs)
     n_rows, n_params = int(pair_start[-1]), layout.n_params
     # One term per (pair, symbol of its description).
     term_pair = np.repeat(

@@ -243,3 +243,13 @@ def test_a_user_extended_lexicon_trains_and_round_trips(dataset, tmp_path) -> No
     np.testing.assert_array_equal(
         loaded.predict_proba(env, "dark"), model.predict_proba(env, "dark")
     )
+
+
+def test_batched_features_equal_per_environment_features(dataset) -> None:
+    layout = IdentificationModel(association="full").layout_for(dataset)
+    envs = list(dataset.environments.values())
+    one = Environment("one", ("a",), envs[0].features[:1])  # a one-object scene: z-scores are 0
+    stacked = layout.features_many([*envs, one])
+    expected = np.vstack([layout.features(e) for e in [*envs, one]])
+    np.testing.assert_allclose(stacked, expected, rtol=1e-12, atol=1e-12)
+    assert np.all(layout.features(one)[:, 0] == 0.0)
