@@ -195,22 +195,24 @@ def agreement_summary(
     answers: Sequence[Identification], descriptions: Mapping[str, Sequence[Description]]
 ) -> dict[int, dict[str, float]]:
     """Per category: how alike the crowd answers (share agreeing with the most common selection),
-    how often the intended block is selected, mean selection size, share of single-block picks."""
+    how often the intended block is selected, mean selection size, share of single-block picks,
+    and the ceiling of t_lklh for any model (the share choosing the most chosen block)."""
     intended = {(n, d.symbols): d.intended for n, ds in descriptions.items() for d in ds}
     groups: dict[tuple[str, tuple[str, ...]], list[tuple[str, ...]]] = {}
     for a in answers:
         groups.setdefault((a.environment, a.description), []).append(a.selected)
-    rows: dict[int, list[tuple[float, float, float, float]]] = {}
+    rows: dict[int, list[tuple[float, ...]]] = {}
     for (env, symbols), selections in groups.items():
         sets = [frozenset(s) for s in selections]
         modal = max(sets.count(s) for s in sets) / len(sets)
         hit = float(np.mean([intended[(env, symbols)] in s for s in sets]))
         size = float(np.mean([len(s) for s in sets]))
         single = float(np.mean([len(s) == 1 for s in sets]))
+        ceiling = max(float(np.mean([o in s for s in sets])) for o in frozenset().union(*sets))
         rows.setdefault(int(env[1]) if env[1].isdigit() else 0, []).append(
-            (modal, hit, size, single)
+            (modal, hit, size, single, ceiling)
         )
-    keys = ("modal_agreement", "intended_selected", "mean_selected", "single_block")
+    keys = ("modal_agreement", "intended_selected", "mean_selected", "single_block", "ceiling")
     return {
         c: dict(zip(keys, np.mean(np.array(v), axis=0).round(3).tolist(), strict=True))
         for c, v in sorted(rows.items())
@@ -221,7 +223,7 @@ if __name__ == "__main__":
     _descriptions = load_descriptions()
     _answers = crowd_identifications(descriptions=_descriptions)
     print(f"{len(_answers)} synthetic identifications by {N_ANNOTATORS} simulated annotators")
-    print("category  modal agreement  intended selected  mean selected  single block")
+    print("category  modal agreement  intended selected  mean selected  single block  ceiling")
     for _c, _s in agreement_summary(_answers, _descriptions).items():
         print(f"{_c:>8}  {_s['modal_agreement']:>15.0%}  {_s['intended_selected']:>17.0%}  "
-              f"{_s['mean_selected']:>13.2f}  {_s['single_block']:>12.0%}")
+              f"{_s['mean_selected']:>13.2f}  {_s['single_block']:>12.0%}  {_s['ceiling']:>7.1%}")
