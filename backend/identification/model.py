@@ -444,13 +444,25 @@ class Objective:
 
 
 def _upper_pairs(group_start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Every pair (a, b), a <= b, of entries in the same group; groups given by start offsets."""
+    """Every pair (a, b), a <= b, of entries in the same group; groups given by start offsets.
+
+    Pairs come out grouped by group, in group order. Groups of equal size share one template
+    of within-group pairs, broadcast over all of them (few distinct sizes occur).
+    """
     sizes = np.diff(group_start)
-    entry_group = np.repeat(np.arange(sizes.size), sizes)
-    position = np.arange(int(group_start[-1]), dtype=np.int64) - group_start[:-1][entry_group]
-    partners = sizes[entry_group] - position
-    a = np.repeat(np.arange(position.size, dtype=np.int64), partners)
-    return a, a + _ragged_arange(partners)
+    n_pairs = sizes * (sizes + 1) // 2
+    pair_start = np.concatenate([[0], np.cumsum(n_pairs)]).astype(np.int64)
+    a = np.empty(int(pair_start[-1]), dtype=np.int64)
+    b = np.empty_like(a)
+    for size in np.unique(sizes):
+        if size == 0:
+            continue
+        first, second = np.triu_indices(int(size))
+        groups = np.flatnonzero(sizes == size)
+        where = pair_start[groups][:, None] + np.arange(first.size)
+        a[where] = group_start[groups][:, None] + first
+        b[where] = group_start[groups][:, None] + second
+    return a, b
 
 
 class _HessianStructure:
