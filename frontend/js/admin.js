@@ -122,7 +122,7 @@ const ENVIRONMENT_COLUMNS = [
 ];
 const PLAYER_COLUMNS = [
   { key: "display_name", label: "name" },
-  { key: "player_id", label: "id" },
+  { key: "player_id", label: "id", format: (v) => (String(v).length > 12 ? `${String(v).slice(0, 8)}…` : formatValue(v)) },
   { key: "synthetic", label: "synthetic" },
   { key: "gold_answered", label: "gold tasks", numeric: true },
   { key: "gold_accuracy", label: "gold accuracy", numeric: true, format: share },
@@ -261,12 +261,12 @@ async function followJob(jobId) {
       const { body: job } = await adminRequest(`/api/admin/retrain/${encodeURIComponent(jobId)}`);
       showJob(job);
       if (job.state === "done" || job.state === "failed") {
+        await refresh(); // the new version's figures first, then the announcement
         finishJob(job);
         break;
       }
       await sleep(POLL_MS);
     }
-    await refresh();
   } catch (error) {
     handleError(error, "Lost track of the retrain job");
   } finally {

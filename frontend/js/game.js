@@ -1,7 +1,7 @@
 // The annotation game: one task at a time, click every object that could be meant.
 import { ApiError, requestWithRetry } from "./api.js";
 import { setText, showOnly } from "./dom.js";
-import { clientToImage, hitTest } from "./geometry.js";
+import { clientToImage, hitTest, viewBox } from "./geometry.js";
 import { drawOutlines, fitCanvas } from "./outlines.js";
 import { uuid4 } from "./uuid.js";
 
@@ -23,6 +23,7 @@ const state = {
   imageReady: false,
   pointer: null, // the pointerdown that may become a click
   pending: null, // {key, clientId} of a submit whose answer never arrived
+  view: null, // the part of the image shown, {x, y, width, height} in image pixels
 };
 
 // ---- player identity (token kept in localStorage) -------------------------
@@ -163,7 +164,8 @@ function showTask(task) {
   if (task.progress) showProgress(task.progress);
   const stage = $("stage");
   stage.dataset.taskId = String(task.task_id);
-  stage.style.setProperty("--aspect", String(task.image_width / task.image_height));
+  state.view = viewBox(task.objects, task.image_width, task.image_height);
+  showView(stage, state.view, task);
   const image = $("scene-image");
   image.alt = `A table with ${task.objects.length} objects`;
   const ready = () => {
@@ -211,10 +213,20 @@ function setBusy(busy) {
 
 // ---- selecting objects -----------------------------------------------------
 
+/** Show the view (part of the image) in the stage: the image is scaled and shifted inside it. */
+function showView(stage, view, task) {
+  stage.style.setProperty("--aspect", String(view.width / view.height));
+  stage.dataset.view = [view.x, view.y, view.width, view.height].map((v) => v.toFixed(2)).join(",");
+  const image = $("scene-image");
+  image.style.width = `${(100 * task.image_width) / view.width}%`;
+  image.style.left = `${(-100 * view.x) / view.width}%`;
+  image.style.top = `${(-100 * view.y) / view.height}%`;
+}
+
 /** Size the overlay canvas to the displayed image and redraw it. */
 function layoutOverlay() {
   if (!state.task || !state.imageReady) return;
-  const rect = $("scene-image").getBoundingClientRect();
+  const rect = $("stage").getBoundingClientRect();
   fitCanvas($("overlay"), rect.width, rect.height);
   redraw();
 }
@@ -229,7 +241,7 @@ function clearOverlay() {
 function redraw() {
   const { task } = state;
   if (!task || !state.imageReady) return;
-  drawOutlines($("overlay"), task.objects, task.image_width, task.image_height, (id) => {
+  drawOutlines($("overlay"), task.objects, state.view, (id) => {
     if (state.selected.includes(id)) return "selected";
     return id === state.hover ? "hover" : "idle";
   });
@@ -240,8 +252,8 @@ function objectAt(event) {
   const { task } = state;
   const rect = $("overlay").getBoundingClientRect();
   if (!rect.width || !rect.height) return null;
-  const [x, y] = clientToImage(event.clientX, event.clientY, rect, task.image_width, task.image_height);
-  const tolerance = ((TOLERANCE_PX[event.pointerType] ?? 3) * task.image_width) / rect.width;
+  const [x, y] = clientToImage(event.clientX, event.clientY, rect, state.view);
+  const tolerance = ((TOLERANCE_PX[event.pointerType] ?? 3) * state.view.width) / rect.width;
   return hitTest(task.objects, x, y, tolerance);
 }
 
@@ -374,10 +386,12 @@ function handleSubmitError(error) {
 function showFeedback(task, outcome, selected, guess) {
   const guessId = guess && guess.object_id;
   const canvas = $("feedback-canvas");
-  const height = (FEEDBACK_WIDTH_PX * task.image_height) / task.image_width;
+  const view = state.view;
+  const height = (FEEDBACK_WIDTH_PX * view.height) / view.width;
   fitCanvas(canvas, FEEDBACK_WIDTH_PX, height);
   const styleOf = (id) => [selected.includes(id) ? "selected" : "idle", id === guessId ? "guess" : null];
-  drawOutlines(canvas, task.objects, task.image_width, task.image_height, styleOf, $("scene-image"));
+  const size = { width: task.image_width, height: task.image_height };
+  drawOutlines(canvas, task.objects, view, styleOf, $("scene-image"), size);
   setText("feedback-description", task.description);
   const you = {
     selected: `You chose ${selected.length} object${selected.length === 1 ? "" : "s"} (pink)`,
@@ -461,7 +475,7 @@ function init() {
   overlay.addEventListener("pointermove", onPointerMove);
   overlay.addEventListener("pointerleave", onPointerLeave);
   document.addEventListener("keydown", onKeyDown);
-  new ResizeObserver(layoutOverlay).observe($("scene-image"));
+  new ResizeObserver(layoutOverlay).observe($("stage"));
   showStart();
 }
 

@@ -61,9 +61,41 @@ export function hitTest(objects, x, y, tolerance = 0) {
   return hit;
 }
 
-/** Map a pointer position (client pixels) to image pixels, given the displayed image's rectangle. */
-export function clientToImage(clientX, clientY, rect, imageWidth, imageHeight) {
-  return [((clientX - rect.left) * imageWidth) / rect.width, ((clientY - rect.top) * imageHeight) / rect.height];
+/**
+ * Map a pointer position (client pixels) to image pixels: rect is where the view
+ * ({x, y, width, height}, the part of the image shown, in image pixels) is displayed.
+ */
+export function clientToImage(clientX, clientY, rect, view) {
+  return [
+    view.x + ((clientX - rect.left) * view.width) / rect.width,
+    view.y + ((clientY - rect.top) * view.height) / rect.height,
+  ];
+}
+
+/**
+ * The part of the image to show: the objects' bounding box with a margin (a share of its larger
+ * side, at least minMargin pixels), widened to the image's aspect ratio, kept inside the image.
+ * The blocks are small in the head camera's picture; this makes them larger on screen, and
+ * every word of the lexicon is relative to the objects, so nothing a description needs is lost.
+ */
+export function viewBox(objects, imageWidth, imageHeight, { margin = 0.35, minMargin = 32 } = {}) {
+  const full = { x: 0, y: 0, width: imageWidth, height: imageHeight };
+  const points = objects.flatMap((object) => object.outline);
+  if (!points.length) return full;
+  const xs = points.map((p) => p[0]);
+  const ys = points.map((p) => p[1]);
+  const [x0, x1, y0, y1] = [Math.min(...xs), Math.max(...xs), Math.min(...ys), Math.max(...ys)];
+  const pad = Math.max(minMargin, margin * Math.max(x1 - x0, y1 - y0));
+  const aspect = imageWidth / imageHeight;
+  let width = x1 - x0 + 2 * pad;
+  let height = y1 - y0 + 2 * pad;
+  if (width / height < aspect) width = height * aspect;
+  else height = width / aspect;
+  if (width >= imageWidth || height >= imageHeight) return full;
+  const clamp = (value, low, high) => Math.min(Math.max(value, low), high);
+  const x = clamp((x0 + x1) / 2 - width / 2, 0, imageWidth - width);
+  const y = clamp((y0 + y1) / 2 - height / 2, 0, imageHeight - height);
+  return { x, y, width, height };
 }
 
 /** The centroid of the polygon's vertices (good enough to place a label). */

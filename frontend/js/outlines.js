@@ -45,18 +45,19 @@ function drawOutline(context, polygon, style, pixelsPerImagePixel) {
 
 /**
  * Redraw every outline: styleOf(objectId) names a key of STYLES, a list of keys, or null to skip.
- * imageWidth/imageHeight are the image's pixel size; the canvas must already be fitted.
- * A background image, if given, is drawn first (the feedback thumbnail).
+ * view ({x, y, width, height}, image pixels) is the part of the image the canvas covers; the
+ * canvas must already be fitted. A background image, if given, is drawn first (the feedback
+ * thumbnail) at its full size imageSize ({width, height}).
  */
-export function drawOutlines(canvas, objects, imageWidth, imageHeight, styleOf, background = null) {
+export function drawOutlines(canvas, objects, view, styleOf, background = null, imageSize = null) {
   const context = canvas.getContext("2d");
   context.setTransform(1, 0, 0, 1, 0, 0);
   context.clearRect(0, 0, canvas.width, canvas.height);
-  const scaleX = canvas.width / imageWidth;
-  const scaleY = canvas.height / imageHeight;
-  context.setTransform(scaleX, 0, 0, scaleY, 0, 0);
-  if (background) context.drawImage(background, 0, 0, imageWidth, imageHeight);
-  const cssPerImagePixel = canvas.width / (window.devicePixelRatio || 1) / imageWidth;
+  const scaleX = canvas.width / view.width;
+  const scaleY = canvas.height / view.height;
+  context.setTransform(scaleX, 0, 0, scaleY, -view.x * scaleX, -view.y * scaleY);
+  if (background && imageSize) context.drawImage(background, 0, 0, imageSize.width, imageSize.height);
+  const cssPerImagePixel = canvas.width / (window.devicePixelRatio || 1) / view.width;
   const order = { idle: 0, hover: 1, selected: 2, guess: 3 }; // the dashed guess on top
   const styled = objects
     .flatMap((object) => [styleOf(object.id)].flat().filter(Boolean).map((name) => ({ object, name })))

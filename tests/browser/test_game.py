@@ -41,13 +41,15 @@ def wait_for_task(page: Any, task_id: int) -> None:
 
 
 def object_point(page: Any, task: dict[str, Any], object_id: str) -> tuple[float, float]:
-    """Page coordinates of a point inside the object's outline, as displayed now."""
+    """Page coordinates of a point inside the object's outline, as displayed now (the stage
+    shows the part of the image named by its data-view: x, y, width, height in image pixels)."""
     box = page.locator("#overlay").bounding_box()
+    left, top, width, height = map(float, page.get_attribute("#stage", "data-view").split(","))
     outline = next(o["outline"] for o in task["objects"] if o["id"] == object_id)
     x, y = vertex_mean(outline)
     return (
-        box["x"] + x * box["width"] / task["image_width"],
-        box["y"] + y * box["height"] / task["image_height"],
+        box["x"] + (x - left) * box["width"] / width,
+        box["y"] + (y - top) * box["height"] / height,
     )
 
 

@@ -42,10 +42,34 @@ def test_hit_test_prefers_the_smallest_outline_and_forgives_near_misses(
 
 
 def test_client_coordinates_map_to_image_pixels(page: Any, live_server: Any) -> None:
-    """A click on a scaled image maps back to the image's own pixels."""
-    script = """(m) => m.clientToImage(
-        110 + 160, 20 + 120, {left: 110, top: 20, width: 320, height: 240}, 640, 480)"""
-    assert run_module(page, live_server, "geometry.js", script, None) == [320, 240]
+    """A click on a scaled (and cropped) image maps back to the image's own pixels."""
+    script = """(m) => {
+        const rect = {left: 110, top: 20, width: 320, height: 240};
+        return [
+            m.clientToImage(110 + 160, 20 + 120, rect, {x: 0, y: 0, width: 640, height: 480}),
+            m.clientToImage(110 + 160, 20 + 120, rect, {x: 100, y: 50, width: 160, height: 120}),
+        ];
+    }"""
+    assert run_module(page, live_server, "geometry.js", script, None) == [[320, 240], [180, 110]]
+
+
+def test_view_box_frames_the_objects_at_the_image_aspect(page: Any, live_server: Any) -> None:
+    """Small blocks in the middle are framed with a margin, at 4:3, inside the image; objects
+    spread over the image (or none at all) leave the whole image in view."""
+    script = """(m) => [
+        m.viewBox([{id: "a", outline: [[300, 200], [340, 200], [340, 230], [300, 230]]},
+                   {id: "b", outline: [[400, 210], [420, 210], [420, 240], [400, 240]]}], 640, 480),
+        m.viewBox([{id: "a", outline: [[0, 0], [10, 0], [10, 10]]},
+                   {id: "b", outline: [[600, 400], [630, 400], [630, 470]]}], 640, 480),
+        m.viewBox([], 640, 480),
+        m.viewBox([{id: "a", outline: [[2, 2], [12, 2], [12, 12], [2, 12]]}], 640, 480),
+    ]"""
+    framed, spread, empty, corner = run_module(page, live_server, "geometry.js", script, None)
+    # bounding box 300..420 x 200..240, margin max(32, 0.35 * 120) = 42 -> 204 wide, 153 high
+    assert framed["width"] == pytest.approx(204) and framed["height"] == pytest.approx(153)
+    assert framed["x"] == pytest.approx(360 - 102) and framed["y"] == pytest.approx(220 - 76.5)
+    assert spread == empty == {"x": 0, "y": 0, "width": 640, "height": 480}
+    assert (corner["x"], corner["y"]) == (0, 0), "a view near the corner stays inside the image"
 
 
 def test_cross_validation_table_has_the_paper_layout(page: Any, live_server: Any) -> None:
