@@ -255,3 +255,18 @@ def test_start_page_links_to_the_demo(page: Any, live_server: Any) -> None:
     page.click("#start a[href='/demo']")
     page.wait_for_url(live_server.url + "/demo")
     assert page.locator("iframe#viewer").count() == 1
+
+
+def test_an_unknown_stored_token_returns_to_the_start_screen(page: Any, live_server: Any) -> None:
+    """A stored token the server does not know: Continue leads back to the name form."""
+    page.goto(live_server.url + "/")
+    stale = {"player_id": "gone", "token": "not-a-token-the-server-issued", "display_name": "Old"}
+    page.evaluate("(p) => localStorage.setItem('deixis.player', JSON.stringify(p))", stale)
+    page.reload()
+    assert page.inner_text("#returning-name") == "Old"
+    with page.expect_response(lambda r: r.url.endswith("/api/tasks/next")) as answer:
+        page.click("#continue")
+    assert answer.value.status == 401
+    page.wait_for_selector("#join:not([hidden])")
+    assert "no longer valid" in page.inner_text("#error")
+    assert page.evaluate("localStorage.getItem('deixis.player')") is None
