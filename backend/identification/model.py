@@ -679,6 +679,10 @@ class IdentificationModel:
         self.max_iter = max_iter
         self.target_floor = target_floor
 
+    def __repr__(self) -> str:
+        params = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
+        return f"IdentificationModel({params})"
+
     # -- hyperparameters
 
     def get_params(self) -> dict[str, Any]:
