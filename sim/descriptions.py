@@ -308,8 +308,7 @@ def classify_candidates(degrees: np.ndarray, sets: list[tuple[str, ...]]) -> lis
     }
     out = []
     for k, combo in enumerate(sets):
-        for block in np.nonzero(plausible[k])[0]:
-            block = int(block)
+        for block in map(int, np.nonzero(plausible[k])[0]):
             if not _all_words_fit(degrees, combo, block, plausible, index, n_blocks):
                 continue
             out.append(Candidate(combo, block, _kind(combo, block, k, unique_for, index)))
