@@ -161,18 +161,25 @@ def _current_rss_mb() -> float:
     return pages * resource.getpagesize() / 2**20
 
 
+def _in_subprocess(n_environments: int, solvers: tuple[str, ...]) -> dict[str, Any]:
+    """:func:`measure_scale` in a fresh Python process (its peak memory is the fit's own)."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "backend.bench.model", str(n_environments), *solvers],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return dict(json.loads(proc.stdout.strip().splitlines()[-1]))
+
+
 def _scaling(quick: bool) -> dict[str, Any]:
     sizes = (22, 44) if quick else (22, 220, 2200)
     solvers = ("newton", "lbfgs")
     out: dict[str, Any] = {}
+    if quick:
+        print("   (quick: small sizes, in this process, so peak RSS is this process's)")
     for n_env in sizes:
-        proc = subprocess.run(
-            [sys.executable, "-m", "backend.bench.model", str(n_env), *solvers],
-            capture_output=True,
-            text=True,
-            check=True,
-        )
-        r = json.loads(proc.stdout.strip().splitlines()[-1])
+        r = measure_scale(n_env, solvers) if quick else _in_subprocess(n_env, solvers)
         out[str(r["identifications"])] = r
         fits = ", ".join(
             f"{s} {r[f'fit_{s}_seconds']:.2f} s (CPU {r[f'fit_{s}_cpu_seconds']:.2f} s, "
