@@ -100,7 +100,9 @@ def _parse_line(text: str, line: int, catalog: Catalog) -> tuple[dict[str, Any],
         raise ImportFormatError(f"line {line}: selected must name objects of {env_id}")
     if bool(selected) != (outcome == "selected"):
         raise ImportFormatError(f"line {line}: selected must be non-empty exactly for 'selected'")
-    _field(record, "player_id", str, line)
+    player_id = _field(record, "player_id", str, line)
+    if not 1 <= len(player_id) <= 36:
+        raise ImportFormatError(f"line {line}: player_id must be 1-36 characters")
     return record, task
 
 
@@ -135,7 +137,7 @@ def import_jsonl(factory: sessionmaker[Session], catalog: Catalog, text: str) ->
 def _store_imported(session: Session, line: int, record: dict[str, Any], task: TaskInfo) -> None:
     synthetic = bool(record.get("synthetic", False))
     name = clean_display_name(str(record.get("display_name") or "")) or "imported"
-    player = ensure_player(session, record["player_id"][:36], name, synthetic)
+    player = ensure_player(session, record["player_id"], name, synthetic)
     supersedes = record.get("supersedes_client_id")
     supersedes_id = None
     if supersedes is not None:
