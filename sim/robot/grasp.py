@@ -1,8 +1,11 @@
 """The paper's grasp heuristic (section IV-D-2) on an extracted point cloud.
 
 The closing direction d is the horizontal unit vector minimising the object's thickness
-``max(P @ d) - min(P @ d)`` over the points P; the grasp position is the cloud's mean. The fingers
-close along d and the gripper approaches perpendicular to d, tilted down from above.
+``max(P @ d) - min(P @ d)`` over the points P. The grasp position is the cloud's mean height
+(raised so the pads clear the table, kept below the top) above the centre of the cloud's extent
+along d and its perpendicular: the head camera sees only an object's top and front faces, so the
+horizontal mean of the cloud lies up to half a block towards the camera. The fingers close along
+d and the gripper approaches perpendicular to d, tilted down from above.
 """
 
 from __future__ import annotations
@@ -22,6 +25,10 @@ TALL_RATIO = 1.4
 #: bars, 0-15 for tall blocks); steeper ones are fallbacks.
 CUBE_PITCHES = (60.0, 75.0, 90.0, 45.0)
 TALL_PITCHES = (15.0, 30.0, 45.0, 60.0)
+#: Objects nearer the shoulder than this (horizontally) are grasped from steeply above first:
+#: the folded arm cannot bring the gripper in at a shallow angle.
+NEAR_REACH = 0.45
+NEAR_PITCHES = (90.0, 75.0, 60.0, 45.0)
 #: The pads reach this far beyond the tool point along the approach, and this far to either
 #: side of it across the palm: the pad bottoms must stay clear of the table.
 PAD_REACH = 0.019
@@ -29,6 +36,9 @@ PAD_HALF_HEIGHT = 0.0105
 TABLE_CLEARANCE = 0.004
 #: Grasp at least this far below the object's top, so the pads hold it.
 BELOW_TOP = 0.008
+#: The open fingers leave room for an object this far behind the tool point (towards the palm);
+#: deeper, the finger links converge (measured on the converted model, 1 cm clearance).
+FREE_DEPTH = 0.025
 
 
 class GraspError(ValueError):
@@ -144,18 +154,39 @@ def grasp_candidates(points: np.ndarray, reach_from: np.ndarray) -> list[GraspCa
             f"the object is {shape.width * 100:.1f} cm thick at its thinnest; "
             f"the gripper closes around at most {MAX_GRASP_WIDTH * 100:.1f} cm"
         )
+    towards = shape.mean[:2] - np.asarray(reach_from, dtype=np.float64)[:2]
     closings = [(shape.closing, shape.width)]
     perpendicular = np.array([-shape.closing[1], shape.closing[0], 0.0])
-    if shape.length <= MAX_GRASP_WIDTH and not shape.is_tall:
+    if shape.length <= MAX_GRASP_WIDTH:
         closings.append((perpendicular, shape.length))
-    pitches = TALL_PITCHES if shape.is_tall else CUBE_PITCHES
-    towards = shape.mean[:2] - np.asarray(reach_from, dtype=np.float64)[:2]
+        # either way fits: approach along the arm's reach first (closing across it)
+        closings.sort(key=lambda c: -abs(float(np.array([-c[0][1], c[0][0]]) @ towards)))
+    if shape.is_tall:
+        pitches = TALL_PITCHES
+    else:
+        pitches = NEAR_PITCHES if np.linalg.norm(towards) < NEAR_REACH else CUBE_PITCHES
     out = []
     for pitch in pitches:
         for closing, width in closings:
             approach_xy = np.array([-closing[1], closing[0], 0.0])
             if approach_xy[:2] @ towards < 0:
                 approach_xy = -approach_xy
-            position = np.array([*shape.mean[:2], grasp_height(shape, pitch)])
-            out.append(GraspCandidate(position, closing, approach_xy, pitch, width))
+            position = np.array([*shape.centre[:2], grasp_height(shape, pitch)])
+            candidate = GraspCandidate(position, closing, approach_xy, pitch, width)
+            out.append(_within_free_depth(candidate, np.asarray(points), shape))
     return out
+
+
+def _within_free_depth(
+    grasp: GraspCandidate, points: np.ndarray, shape: ObjectShape
+) -> GraspCandidate:
+    """Move the grasp back along the approach until no point reaches deeper than FREE_DEPTH
+    behind the tool point (towards the palm), where the fingers converge."""
+    a = grasp.approach
+    reach = float(np.max((grasp.position - points) @ a))
+    shift = max(0.0, reach - FREE_DEPTH)
+    if shift == 0.0:
+        return grasp
+    position = grasp.position - shift * a
+    position[2] = min(max(position[2], grasp_height(shape, grasp.pitch_deg)), shape.top - BELOW_TOP)
+    return GraspCandidate(position, grasp.closing, grasp.approach_xy, grasp.pitch_deg, grasp.width)

@@ -22,7 +22,7 @@ import numpy as np
 from sim.robot import pr2
 from sim.robot.grasp import GraspCandidate, GraspError, ObjectShape, grasp_candidates
 
-STEPS_PER_PHASE = 15
+STEPS_PER_PHASE = 10
 PRE_GRASP_DISTANCE = 0.10
 LIFT_HEIGHT = 0.10
 #: Accept a plan only if the summed violations stay below these (rai's own flag is lenient).
@@ -30,8 +30,13 @@ MAX_EQ = 0.03
 MAX_INEQ = 0.03
 #: Plan no more than this many candidates per arm before giving up on it.
 MAX_TRIES_PER_ARM = 4
+#: Points checked for collisions between two slices, and the penetration [m] tolerated there.
+SWEEP_SUBSTEPS = 4
+SWEEP_TOLERANCE = 0.004
+#: Horizontal shoulder-to-object distance [m] the arms grasp from most easily.
+COMFORT_REACH = 0.6
 #: Give up on a KOMO problem after this many evaluations (feasible ones need 40-80).
-STOP_EVALS = 150
+STOP_EVALS = 100
 TABLE_SIZE = (1.0, 0.8, 0.04)
 #: Palm-only collision proxy (rai's coll_hand covers the open fingers, which must surround the
 #: object at the grasp): box size and offset along the palm x axis.
@@ -54,6 +59,7 @@ class Attempt:
     eq: float
     ineq: float
     accepted: bool
+    swept_clear: bool = True
 
 
 @dataclass
@@ -104,8 +110,17 @@ def shoulder(side: str) -> np.ndarray:
 
 
 def arms_by_reach(target: np.ndarray) -> list[str]:
-    """Both arms, the one whose shoulder is nearer the target (horizontally) first."""
-    return sorted(pr2.SIDES, key=lambda s: float(np.linalg.norm(shoulder(s)[:2] - target[:2])))
+    """Both arms, the one whose shoulder is nearer a comfortable reach of the target first.
+
+    Close to the robot the arm on the same side cannot fold enough and the other one, reaching
+    across, can; far away the nearer shoulder wins. Both follow from preferring the arm whose
+    horizontal shoulder distance is closest to COMFORT_REACH.
+    """
+
+    def misfit(side: str) -> float:
+        return abs(float(np.linalg.norm(shoulder(side)[:2] - target[:2])) - COMFORT_REACH)
+
+    return sorted(pr2.SIDES, key=misfit)
 
 
 def _add_box(config, name: str, centre, size, yaw: float, contact: int) -> None:
@@ -150,13 +165,13 @@ def build_world(
     return config
 
 
-def _komo_problem(config, side: str, grasp: GraspCandidate):
+def _komo_problem(config, side: str, grasp: GraspCandidate, steps: int = STEPS_PER_PHASE):
     import robotic as ry
 
     gripper = pr2.rai_gripper_frame(side)
     approach = grasp.approach
     g = grasp.position
-    komo = ry.KOMO(config, 2.0, STEPS_PER_PHASE, 2, True)
+    komo = ry.KOMO(config, 2.0, steps, 2, True)
     komo.addControlObjective([], 2, 1.0)
     komo.addControlObjective([], 0, 1e-2)
     komo.addObjective([], ry.FS.accumulatedCollisions, [], ry.OT.eq, [1e1])
@@ -165,6 +180,9 @@ def _komo_problem(config, side: str, grasp: GraspCandidate):
     for proxy in ("palm_proxy", f"coll_wrist_{side[0]}", f"coll_arm_{side[0]}"):
         pair = [proxy, "target"]
         komo.addObjective([0.0, 1.0], ry.FS.negDistance, pair, ry.OT.ineq, [1e1], [-0.005])
+    # the open fingers, too, until the pre-grasp (then they close in around the target)
+    pair = [f"coll_hand_{side[0]}", "target"]
+    komo.addObjective([0.0, 0.7], ry.FS.negDistance, pair, ry.OT.ineq, [1e1], [-0.005])
     pre_grasp = g - PRE_GRASP_DISTANCE * approach
     komo.addObjective([0.7], ry.FS.position, [gripper], ry.OT.eq, [1e1], pre_grasp)
     komo.addObjective([1.0], ry.FS.position, [gripper], ry.OT.eq, [1e1], g)
@@ -193,26 +211,68 @@ def _perpendicular_rows(direction: np.ndarray) -> np.ndarray:
     return np.stack([u, np.cross(direction, u)])
 
 
+@dataclass
+class Solution:
+    """One solved KOMO problem and what the checks found."""
+
+    path: np.ndarray
+    start: np.ndarray
+    joint_names: list[str]
+    steps: int
+    solve_s: float
+    eq: float
+    ineq: float
+    swept_clear: bool
+
+    def acceptable(self) -> bool:
+        """Violations within tolerance and no collision between the slices either."""
+        return self.eq <= MAX_EQ and self.ineq <= MAX_INEQ and self.swept_clear
+
+
 def solve_candidate(
     side: str,
     grasp: GraspCandidate,
     target: ObjectShape,
     obstacles: Sequence[ObjectShape],
     configuration: dict[str, float] | None = None,
-) -> tuple[np.ndarray, float, float, float, list[str], np.ndarray]:
-    """Solve one KOMO problem; returns (path, solve seconds, eq, ineq, joint names, start q)."""
+    steps: int = STEPS_PER_PHASE,
+) -> Solution:
+    """Solve one KOMO problem and check the motion between its slices for collisions."""
     import robotic as ry
 
     config = build_world(side, target, obstacles, configuration)
     names = list(config.getJointNames())
     start = np.asarray(config.getJointState(), dtype=np.float64)
     started = time.perf_counter()
-    komo = _komo_problem(config, side, grasp)
+    komo = _komo_problem(config, side, grasp, steps)
     solver = ry.NLP_Solver(komo.nlp(), verbose=0)
     solver.setOptions(stopTolerance=1e-3, damping=1e-1, stopEvals=STOP_EVALS)
     result = solver.solve()
     elapsed = time.perf_counter() - started
-    return np.asarray(komo.getPath()), elapsed, float(result.eq), float(result.ineq), names, start
+    path = np.asarray(komo.getPath())
+    clear = _sweep_is_clear(config, start, path, pre_grasp_slice=round(0.7 * steps) - 1)
+    return Solution(path, start, names, steps, elapsed, float(result.eq), float(result.ineq), clear)
+
+
+def _sweep_is_clear(config, start: np.ndarray, path: np.ndarray, pre_grasp_slice: int) -> bool:
+    """No proxy penetrates the table, an obstacle or (before the pre-grasp) the target anywhere
+    along the path, checked at SWEEP_SUBSTEPS points between consecutive slices: KOMO only
+    constrains the slices themselves, and a fast arm can pass through a block between two."""
+    rows = np.vstack([start[None, :], path])
+    fractions = np.linspace(0.0, 1.0, SWEEP_SUBSTEPS, endpoint=False)
+    target = config.getFrame("target")
+    try:
+        target.setContact(1)
+        for k in range(len(rows) - 1):
+            check_target = k <= pre_grasp_slice
+            for f in fractions:
+                config.setJointState(rows[k] * (1 - f) + rows[k + 1] * f)
+                for a, b, _ in config.getCollisions(-SWEEP_TOLERANCE):
+                    if check_target or "target" not in (a, b):
+                        return False
+    finally:
+        target.setContact(0)
+    return True
 
 
 def plan_grasp(
@@ -234,17 +294,35 @@ def plan_grasp(
         except GraspError as exc:
             raise PlanningError(str(exc)) from None
         for grasp in candidates[:MAX_TRIES_PER_ARM]:
-            path, solve_s, eq, ineq, names, start = solve_candidate(
-                side, grasp, target, others, configuration
+            solution = solve_candidate(side, grasp, target, others, configuration)
+            if solution.eq <= MAX_EQ and solution.ineq <= MAX_INEQ and not solution.swept_clear:
+                # feasible at the slices but not between them: finer slices, once
+                slow = solve_candidate(
+                    side, grasp, target, others, configuration, 2 * solution.steps
+                )
+                slow.solve_s += solution.solve_s
+                solution = slow
+            ok = solution.acceptable()
+            attempts.append(
+                Attempt(
+                    side,
+                    grasp.pitch_deg,
+                    solution.solve_s,
+                    solution.eq,
+                    solution.ineq,
+                    ok,
+                    solution.swept_clear,
+                )
             )
-            ok = eq <= MAX_EQ and ineq <= MAX_INEQ
-            attempts.append(Attempt(side, grasp.pitch_deg, solve_s, eq, ineq, ok))
             if ok:
                 return GraspPlan(
-                    side, names, start, path, STEPS_PER_PHASE - 1, 2.0 / STEPS_PER_PHASE,
-                    grasp, solve_s, eq, ineq, attempts,
+                    side, solution.joint_names, solution.start, solution.path,
+                    solution.steps - 1, 2.0 / solution.steps, grasp, solution.solve_s,
+                    solution.eq, solution.ineq, attempts,
                 )  # fmt: skip
     tried = ", ".join(
-        f"{a.side} {a.pitch_deg:.0f} deg: eq {a.eq:.3f} ineq {a.ineq:.3f}" for a in attempts
+        f"{a.side} {a.pitch_deg:.0f} deg: eq {a.eq:.3f} ineq {a.ineq:.3f}"
+        + ("" if a.swept_clear else " collides between slices")
+        for a in attempts
     )
     raise PlanningError(f"no feasible grasp motion ({tried})")

@@ -48,11 +48,13 @@ def test_shape_reads_extents_and_height(box_cloud):
     assert np.allclose(size, (0.03, 0.03, 0.10), atol=0.003)
 
 
-def test_grasp_position_is_the_mean_raised_clear_of_the_table(box_cloud):
+def test_grasp_position_is_the_centre_at_the_mean_height_clear_of_the_table(box_cloud):
     points = box_cloud((0.1, 0.0), (0.03, 0.03, 0.03), 0.0)
     candidates = grasp_candidates(points, np.array([0.2, -0.5, 0.3]))
     best = candidates[0]
-    assert np.allclose(best.position[:2], points.mean(axis=0)[:2])
+    # the cloud is the top and front faces: its mean is off towards the camera, its extent is not
+    assert points.mean(axis=0)[1] < -0.003
+    assert np.allclose(best.position[:2], (0.1, 0.0), atol=0.001)
     shape = object_shape(points)
     # a 3 cm cube's mean is too low for pads tilted 60 degrees: the grasp is raised
     assert best.position[2] == pytest.approx(grasp_height(shape, best.pitch_deg))
@@ -65,7 +67,7 @@ def test_candidates_close_along_d_and_approach_from_the_arm(box_cloud):
     shoulder = np.array([0.19, -0.55, 0.3])
     for c in grasp_candidates(points, shoulder):
         assert abs(c.closing @ c.approach_xy) < 1e-9
-        assert c.approach_xy[:2] @ (c.position[:2] - shoulder[:2]) > 0
+        assert c.approach_xy[:2] @ (np.array([0.2, 0.1]) - shoulder[:2]) > 0
         assert c.approach[2] < 0 or c.pitch_deg == 0
     assert _angle_between_axes(grasp_candidates(points, shoulder)[0].closing, 90.0) < 1.0
 
@@ -85,3 +87,12 @@ def test_objects_too_thick_for_the_gripper_and_bad_clouds_are_refused(box_cloud)
         thinnest_direction(np.zeros((0, 3)))
     with pytest.raises(GraspError):
         thinnest_direction(np.full((4, 3), np.nan))
+
+
+def test_no_point_reaches_deeper_into_the_gripper_than_the_free_depth(box_cloud):
+    from sim.robot.grasp import FREE_DEPTH
+
+    points = box_cloud((0.0, 0.1), (0.10, 0.04, 0.04), 90.0)  # a bar along the approach
+    for c in grasp_candidates(points, np.array([0.0, -0.55, 0.3])):
+        depth = np.max((c.position - points) @ c.approach)
+        assert depth <= FREE_DEPTH + 1e-6 or c.position[2] == pytest.approx(0.04 - 0.008)
