@@ -38,6 +38,7 @@ class ExtractionParams:
     min_cluster_pixels: int = 12  # smaller, isolated clusters are noise
     fragment_pixels: int = 40  # smaller clusters touching a larger one are its fragments
     attach_distance: float = 0.03  # a fragment joins an object it touches this close
+    footprint_margin: float = 0.005  # a component on another's footprint (this wider) is part of it
     extrude_to_table: bool = True  # add each cluster's footprint on the plane to its hull
     exclude_others: bool = True  # leave pixels of other objects out of each hull mask
     seed: int = 0  # RANSAC's random stream
@@ -256,15 +257,17 @@ def _cluster_labels(
     us: np.ndarray,
     vs: np.ndarray,
     points: np.ndarray,
+    plane: TablePlane,
     params: ExtractionParams,
 ) -> np.ndarray:
     """Cluster label of every pixel (-1: noise): components of pixels whose points are close.
 
     Pixels on a face seen at a grazing angle are far apart in 3D and can form fragments of their
-    own. A fragment (fewer than ``fragment_pixels`` pixels, or a thin strip of any size) that
-    touches a larger object within ``attach_distance`` joins it; otherwise a small solid one is an
-    object if it has ``min_cluster_pixels`` pixels (a 1 cm cube far away has about 20), and a
-    strip is noise.
+    own. A component joins one it touches within ``attach_distance`` when it has fewer than
+    ``fragment_pixels`` pixels, is a thin strip in the image, or stands on the other's footprint
+    (the sides of a block seen edge-on: another block is at least 1 cm away, never on it).
+    Unattached, a small solid component is an object if it has ``min_cluster_pixels`` pixels (a
+    1 cm cube far away has about 20), and a strip is noise.
     """
     src, dst, dist2 = _neighbour_edges(shape, us, vs, points)
     close = dist2 < params.neighbour_distance**2
@@ -274,22 +277,67 @@ def _cluster_labels(
     )
     labels = connected_components(graph, directed=False)[1]
     counts = np.bincount(labels)
+    near = (labels[src] != labels[dst]) & (dist2 < params.attach_distance**2)
     strip = _strips(shape, labels, counts, us, vs)
-    fragment_label = (counts < params.fragment_pixels) | strip
-    # Hosts are large, solid components; a small solid one that touches no host is a small block.
-    host_label = ~fragment_label & (counts >= params.min_cluster_pixels)
+    small = (counts < params.fragment_pixels) | strip
     stands_alone = ~strip & (counts >= params.min_cluster_pixels)
-    frag = fragment_label[labels]
-    alone = host_label[labels]
-    touch = ((frag[src] & alone[dst]) | (frag[dst] & alone[src])) & (
-        dist2 < params.attach_distance**2
-    )
-    fragment = np.where(frag[src[touch]], labels[src[touch]], labels[dst[touch]])
-    host = np.where(frag[src[touch]], labels[dst[touch]], labels[src[touch]])
-    order = np.argsort(dist2[touch])[::-1]  # the nearest host is written last and wins
     adopt = np.where(stands_alone, np.arange(counts.size), -1)
-    adopt[fragment[order]] = host[order]
+    # Candidate pairs (fragment, host), the host the larger one, in order of nearest contact.
+    a, b, d2 = labels[src[near]], labels[dst[near]], dist2[near]
+    swap = counts[a] > counts[b]
+    order = np.argsort(d2)
+    fragment, host = np.where(swap, b, a)[order], np.where(swap, a, b)[order]
+    _, first = np.unique(fragment * counts.size + host, return_index=True)
+    flat = _transform(points, plane.basis.T).astype(np.float32) if first.size else points
+    for _ in range(3):  # a fragment may touch its block only through another fragment
+        if not _attach_fragments(
+            labels, flat, fragment, host, np.sort(first), small, adopt, params
+        ):
+            break
     return adopt[labels]
+
+
+def _root(adopt: np.ndarray, label: int) -> int:
+    """The component ``label`` ends up in, following adoptions (-1: noise)."""
+    while adopt[label] >= 0 and adopt[label] != label:
+        label = int(adopt[label])
+    return int(adopt[label])
+
+
+def _attach_fragments(
+    labels: np.ndarray,
+    flat: np.ndarray,
+    fragment: np.ndarray,
+    host: np.ndarray,
+    pairs: np.ndarray,
+    small: np.ndarray,
+    adopt: np.ndarray,
+    params: ExtractionParams,
+) -> bool:
+    """One pass over the touching pairs, attaching fragments in place; whether any changed."""
+    changed = False
+    for k in pairs:
+        frag, hst = int(fragment[k]), _root(adopt, int(host[k]))
+        if hst < 0 or hst == frag or small[hst] or adopt[frag] not in (frag, -1):
+            continue
+        if small[frag] or _on_footprint(flat[labels == frag], flat[labels == hst], params):
+            adopt[frag] = hst
+            changed = True
+    return changed
+
+
+def _on_footprint(part: np.ndarray, whole: np.ndarray, params: ExtractionParams) -> bool:
+    """Whether ``part``'s footprint lies on ``whole``'s (its minimum-area rectangle, widened)."""
+    if whole.shape[0] < 3:
+        return False
+    centre, (w, h), angle = cv2.minAreaRect(whole)
+    margin = 2 * params.footprint_margin
+    corners = cv2.boxPoints((centre, (w + margin, h + margin), angle)).astype(np.float64)
+    edge = np.roll(corners, -1, axis=0) - corners
+    rel = part[:, None, :].astype(np.float64) - corners[None]
+    cross = edge[None, :, 0] * rel[..., 1] - edge[None, :, 1] * rel[..., 0]
+    inside = np.all(cross >= 0, axis=1) | np.all(cross <= 0, axis=1)
+    return bool(inside.mean() >= 0.9)
 
 
 def _strips(
@@ -408,7 +456,7 @@ def extract_objects(
     if us.size == 0:
         return []
     shape = frame.depth.shape
-    labels = _cluster_labels(shape, us, vs, points, params)
+    labels = _cluster_labels(shape, us, vs, points, plane, params)
     # -1: no object (table, background); -2: noise, which is not the table either.
     label_image = np.full(shape, -1, dtype=np.int64)
     label_image[vs, us] = np.where(labels >= 0, labels, -2)
