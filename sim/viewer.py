@@ -45,6 +45,8 @@ PLATE_MARGIN = 0.025
 PLATE_HEIGHT = 0.002
 #: The paper-environment dropdown's first entry (nothing chosen; the scene came from elsewhere).
 CHOOSE_PAPER_SCENE = "(choose)"
+#: Colour of the grasp arrows and the planned gripper path (no block or plate has it).
+PLAN_RGB = (0, 200, 255)
 #: The initial camera: front right of the table, looking across it at the robot.
 CAMERA_POSITION = (0.95, 0.85, 0.7)
 CAMERA_LOOK_AT = (-0.05, -0.3, 0.05)
@@ -65,50 +67,35 @@ class SimWorld:
     client: int
     scene: Scene
     bodies: dict[str, int]
-    robot: Any = None
+    robot: Any = None  # sim.robot.pr2.Pr2
+    session: Any = None  # sim.robot.pipeline.DemoSession owning the client, with the robot
     lock: threading.RLock = field(default_factory=threading.RLock)
+
+    @property
+    def time_step(self) -> float:
+        """The physics time step of this client, seconds."""
+        params = p.getPhysicsEngineParameters(physicsClientId=self.client)
+        return float(params["fixedTimeStep"])
 
     def close(self) -> None:
         """Disconnect the pybullet client."""
         with self.lock:
-            p.disconnect(physicsClientId=self.client)
+            if self.session is not None:
+                self.session.close()
+            else:
+                p.disconnect(physicsClientId=self.client)
 
 
 def build_world(scene: Scene, seed: int = 0, with_robot: bool = True) -> SimWorld:
-    """A fresh pybullet world for ``scene``, with the PR2 if ``with_robot`` and its model loads."""
+    """A fresh pybullet world for ``scene``; with the robot it is a pipeline ``DemoSession``."""
+    if with_robot:
+        from sim.robot.pipeline import DemoSession
+
+        session = DemoSession(scene, seed)
+        return SimWorld(session.client, scene, session.bodies, session.robot, session)
     client = world.connect()
     p.setTimeStep(PHYSICS_DT, physicsClientId=client)
-    bodies = world.build_scene(client, scene, seed=seed)
-    robot = _load_robot(client) if with_robot else None
-    return SimWorld(client, scene, bodies, robot)
-
-
-def _load_robot(client: int) -> Any:
-    """The PR2 in ``client`` holding its initial pose, or None if the robot model is missing."""
-    try:
-        from sim.robot import pr2
-    except ImportError:
-        return None
-    robot = pr2.load_pr2(client)
-    _hold_pose(robot)
-    return robot
-
-
-def _hold_pose(robot: Any) -> None:
-    """Position-control every movable joint at its current angle, so the idle robot does not sag."""
-    indices, angles = [], []
-    for index in sorted(set(robot.joints.values())):
-        info = p.getJointInfo(robot.body, index, physicsClientId=robot.client)
-        if info[2] in (p.JOINT_REVOLUTE, p.JOINT_PRISMATIC):
-            indices.append(index)
-            angles.append(p.getJointState(robot.body, index, physicsClientId=robot.client)[0])
-    # Well above the URDF efforts: the real PR2's counterbalance is not modelled.
-    forces = [5000.0 if p.getJointInfo(robot.body, i, physicsClientId=robot.client)[2]
-              == p.JOINT_PRISMATIC else 300.0 for i in indices]
-    p.setJointMotorControlArray(
-        robot.body, indices, p.POSITION_CONTROL, targetPositions=angles, forces=forces,
-        physicsClientId=robot.client,
-    )
+    return SimWorld(client, scene, world.build_scene(client, scene, seed=seed))
 
 
 def default_scene() -> Scene:
@@ -273,12 +260,12 @@ class DemoViewer:
 
     def _physics_loop(self) -> None:
         """Step pybullet in real time whenever no pipeline run owns the world."""
-        steps = 4
-        period = steps * PHYSICS_DT
+        period = 1.0 / 60.0
         next_tick = time.perf_counter()
         while not self._stop.is_set():
             if self._physics_on.is_set():
                 with self.world.lock:
+                    steps = max(1, round(period / self.world.time_step))
                     for _ in range(steps):
                         p.stepSimulation(physicsClientId=self.world.client)
             next_tick = max(next_tick + period, time.perf_counter() - period)
@@ -422,11 +409,59 @@ class DemoViewer:
         if model is None:
             self._set_status("no identification model yet: train one, or start with --model FILE")
             return
+        if self.world.session is not None:
+            self._run_pipeline(model, symbols)
+            return
         self._set_status("perception: rendering the head camera")
         probabilities = self.identify(model, symbols)
         self.show_probabilities(probabilities)
         best = max(probabilities, key=probabilities.__getitem__)
         self._set_status(f"identified **{best}** (P = {probabilities[best]:.2f})")
+
+    def _run_pipeline(self, model: IdentificationModel, symbols: tuple[str, ...]) -> None:
+        """The robot's whole pipeline in the live world; physics is the pipeline's meanwhile."""
+        self._set_status("perception: the head camera looks at the table")
+        self._physics_on.clear()
+        try:
+            with self.world.lock:  # wait for the physics thread to finish its current batch
+                pass
+            result = self.world.session.run(symbols, model, symbols, self._pipeline_callbacks())
+        finally:
+            self._physics_on.set()
+        self._set_status(_outcome(result))
+
+    def _pipeline_callbacks(self) -> Any:
+        """Stage hooks drawing each stage's data; execution is paced to real time."""
+        from sim.robot.pipeline import Callbacks
+
+        started = time.perf_counter()
+        session = self.world.session
+
+        def on_identification(probabilities: dict[str, float]) -> None:
+            self.show_probabilities(probabilities)
+            best = max(probabilities, key=probabilities.__getitem__)
+            self._set_status(f"identified **{best}**; planning the grasp (KOMO)")
+
+        def on_grasp(candidate: Any) -> None:
+            self.show_grasp(candidate.position, candidate.closing)
+
+        def on_plan(plan: Any) -> None:
+            self.clear_plan()
+            self.show_grasp(plan.candidate.position, plan.candidate.closing)
+            self.show_path(gripper_path(plan, session.robot_configuration()))
+            self._set_status(f"executing with the {plan.side} arm")
+            nonlocal started
+            started = time.perf_counter()
+
+        def on_frame(sim_time: float) -> None:
+            ahead = sim_time - (time.perf_counter() - started)
+            if ahead > 0:  # faster than real time: wait, so people see the motion
+                time.sleep(ahead)
+
+        return Callbacks(
+            on_identification=on_identification, on_grasp=on_grasp, on_plan=on_plan,
+            on_frame=on_frame,
+        )
 
     def identify(self, model: IdentificationModel, symbols: tuple[str, ...]) -> dict[str, float]:
         """Render the head camera on the scene, extract objects, and return P(o | D; E).
@@ -478,7 +513,7 @@ class DemoViewer:
     def show_grasp(self, position: np.ndarray, direction: np.ndarray) -> None:
         """Draw the grasp: two arrows closing on ``position`` along the horizontal ``direction``."""
         self._overlay.append(self.server.scene.add_arrows(
-            "/plan/grasp", grasp_arrows(position, direction), colors=(20, 220, 255),
+            "/plan/grasp", grasp_arrows(position, direction), colors=PLAN_RGB,
             shaft_radius=0.004, head_radius=0.01, head_length=0.02,
         ))
 
@@ -488,8 +523,15 @@ class DemoViewer:
         if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 2:
             raise ValueError(f"a path needs at least 2 points of shape (n, 3), got {pts.shape}")
         self._overlay.append(self.server.scene.add_spline_catmull_rom(
-            "/plan/path", pts, color=(20, 220, 255), thickness=0.006,
+            "/plan/path", pts, color=PLAN_RGB, thickness=0.01,
         ))
+
+    def clear_plan(self) -> None:
+        """Remove the grasp arrows and the path (the probabilities stay)."""
+        with self.server.atomic():
+            for node in [n for n in self._overlay if n.name.startswith("/plan/")]:
+                node.remove()
+                self._overlay.remove(node)
 
     def clear_overlay(self) -> None:
         """Remove the probabilities, the grasp and the path from the view."""
@@ -549,6 +591,30 @@ _LEGEND = (
     "Colour under each block: plasma scale, dark = unlikely, bright yellow = the most likely "
     "block; labels give the probability."
 )
+
+
+def gripper_path(plan: Any, configuration: dict[str, float]) -> np.ndarray:
+    """Tool-point positions (n, 3) along a grasp plan's joint path, by rai forward kinematics."""
+    from sim.robot import pr2
+
+    config = pr2.rai_config(configuration)
+    tool = config.getFrame(pr2.rai_gripper_frame(plan.side))
+    points = []
+    for q in np.vstack([plan.start[None, :], plan.path]):
+        config.setJointState([float(v) for v in q], list(plan.joint_names))
+        points.append(np.array(tool.getPosition(), dtype=np.float64))
+    return np.stack(points)
+
+
+def _outcome(result: Any) -> str:
+    """The status line after a pipeline run."""
+    if result.error is not None:
+        target = f"identified **{result.identified}**, " if result.identified else ""
+        return f"{target}not grasped: {result.error}"
+    if result.success:
+        return f"grasped **{result.grasped}** and held it; press Reset to put it back"
+    held = f"lifted **{result.grasped}** instead" if result.grasped else "nothing is held"
+    return f"identified **{result.identified}**, but the grasp failed ({held}); press Reset"
 
 
 def _probability_table(ids: list[str], values: np.ndarray) -> str:

@@ -22,6 +22,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scene", type=Path, help="scene JSON file to start with (default: e1_1)")
     parser.add_argument("--model", type=Path, help="identification model JSON (default: current)")
     parser.add_argument("--no-robot", action="store_true", help="show the blocks without the PR2")
+    parser.add_argument(
+        "--no-shadows", action="store_true", help="faster in browsers without a GPU"
+    )
 
 
 def _check_port(port: int | None) -> int:
@@ -87,7 +90,9 @@ def run(args: argparse.Namespace) -> int:
     except SceneError as exc:
         raise CommandError(str(exc)) from None
     try:
-        viewer = start_viewer(args.host, port, scene, model, with_robot=not args.no_robot)
+        viewer = start_viewer(
+            args.host, port, scene, model, with_robot=not args.no_robot, shadows=not args.no_shadows
+        )
     except OSError as exc:
         raise CommandError(f"cannot serve on {args.host}:{port}: {exc}") from None
     print(f"Deixis live view on http://{args.host}:{port} (Ctrl-C to stop)", flush=True)

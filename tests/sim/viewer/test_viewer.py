@@ -161,3 +161,28 @@ def test_clicking_a_block_uses_the_hook(viewer: DemoViewer) -> None:
     viewer.on_block_click = lambda block_id: f"the {block_id} one"
     viewer.show_block_info("b")
     assert viewer.block_info.content == "the b one"
+
+
+def test_gripper_path_follows_the_tool_point_of_pybullet() -> None:
+    from types import SimpleNamespace
+
+    from sim import world
+    from sim.robot import pr2
+    from sim.viewer import gripper_path
+
+    rng = np.random.default_rng(7)
+    side = "right"
+    names = pr2.arm_joints(side)
+    start = pr2.ready_pose(side)
+    path = start + rng.uniform(-0.3, 0.3, size=(3, len(names)))
+    plan = SimpleNamespace(side=side, joint_names=names, start=start, path=path)
+    points = gripper_path(plan, pr2.initial_configuration())
+    assert points.shape == (4, 3)
+    client = world.connect()
+    try:
+        robot = pr2.load_pr2(client)
+        for q, point in zip(np.vstack([start, path]), points, strict=True):
+            robot.reset_joints(dict(zip(names, q, strict=True)))
+            np.testing.assert_allclose(point, robot.tool_pose(side)[0], atol=1e-5)
+    finally:
+        p.disconnect(physicsClientId=client)

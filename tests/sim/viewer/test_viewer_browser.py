@@ -1,8 +1,9 @@
-"""The live view in headless Chromium: type a description, press Go, see the probabilities."""
+"""The live view in headless Chromium: type a description, see the probabilities, the grasp."""
 
 from __future__ import annotations
 
 import io
+import re
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -84,10 +85,12 @@ def _wait_for_drawing(page, before: np.ndarray, path: Path, timeout: float = 90.
         page.wait_for_timeout(1500)
 
 
-def _dismiss_notifications(page) -> None:  # type: ignore[no-untyped-def]
-    """Close viser's "software WebGL" notice so that it does not cover the screenshot."""
-    for button in page.locator(".mantine-Notification-root button").all():
-        button.click()
+def _hide_notifications(page) -> None:  # type: ignore[no-untyped-def]
+    """Hide viser's "software WebGL" notice so that it does not cover the screenshot.
+
+    (Clicking its close button waits for a stable layout, which takes many slow frames.)
+    """
+    page.add_style_tag(content=".mantine-Notification-root { display: none !important; }")
 
 
 def test_describe_identify_and_screenshot(live_viewer: DemoViewer, test_output_dir: Path) -> None:
@@ -106,8 +109,8 @@ def test_describe_identify_and_screenshot(live_viewer: DemoViewer, test_output_d
             row = page.locator("div:has(> div > p > label:text-is('Description'))")
             box = row.locator("input")
             box.wait_for()
+            _hide_notifications(page)
             _wait_for_first_frame(live_viewer)
-            _dismiss_notifications(page)
             before = _scene_pixels(page.screenshot())
 
             box.fill("wobbly red")
@@ -118,12 +121,18 @@ def test_describe_identify_and_screenshot(live_viewer: DemoViewer, test_output_d
             box.fill("tall red")
             box.press("Enter")  # the form submits on Enter as on the button
             page.get_by_role("cell", name="0.", exact=False).first.wait_for()
-            _dismiss_notifications(page)
+            # Then the plan is drawn and the robot executes it in physics.
+            outcome = re.compile(r"grasped|not grasped|grasp failed")
+            page.get_by_text(outcome).wait_for(timeout=240_000)
             after = _wait_for_drawing(page, before, test_output_dir / "viewer-demo.png")
         finally:
             browser.close()
     assert live_viewer.runs_started == 1
-    assert "identified **a**" in live_viewer.status.content
-    assert _changed_share(before, after) > 0.003, "the probability plates and labels are missing"
+    assert _changed_share(before, after) > 0.003, "the probabilities and the grasp are not drawn"
+    status = live_viewer.status.content
+    assert "grasped **a** and held it" in status, status
+    assert {"/plan/path", "/plan/grasp"} <= {n.name for n in live_viewer._overlay}
+    lifted = live_viewer.block_nodes["a"].position[2] - SCENE.block("a").size[2] / 2
+    assert lifted > 0.05, f"the view shows block a only {lifted:.3f} m above the table"
     robot_pixels = np.all(after < 40, axis=2).mean()  # the PR2 is the only black thing
     assert robot_pixels > 0.02, f"the robot covers only {robot_pixels:.1%} of the view"
