@@ -24,7 +24,7 @@ from backend.services.registry import ServedModel
 
 MAX_OBJECTS = 64
 #: A 2D-segmented region must cover at least this share of the image to count as an object.
-MIN_REGION_SHARE = 0.001
+MIN_REGION_SHARE = 0.0003
 
 
 class IdentifyError(ValueError):
@@ -140,12 +140,43 @@ def _label_array(image: Image.Image) -> np.ndarray:
     return array.astype(np.int64)
 
 
+def _dominant_colour(lab: np.ndarray) -> np.ndarray:
+    """The mean Lab colour of the most common coarse colour bin in the image's central half
+
+    (the table top, in a table-top view; the centre keeps the floor around it out)."""
+    h, w = lab.shape[:2]
+    centre = lab[h // 4 : h - h // 4, w // 4 : w - w // 4].reshape(-1, 3)
+    q = (centre // 8).astype(np.int32)
+    codes = (q[:, 0] * 32 + q[:, 1]) * 32 + q[:, 2]
+    mode = np.bincount(codes).argmax()
+    return centre[codes == mode].mean(axis=0)
+
+
+def _largest_region_hull(mask: np.ndarray) -> np.ndarray:
+    """The convex hull of the largest connected region of ``mask``, slightly eroded."""
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8))
+    if count < 2:
+        return np.zeros(mask.shape, bool)
+    largest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    ys, xs = np.nonzero(labels == largest)
+    hull = cv2.convexHull(np.column_stack([xs, ys]).astype(np.int32))
+    filled = np.zeros(mask.shape, np.uint8)
+    cv2.fillConvexPoly(filled, hull, 1)
+    return cv2.erode(filled, np.ones((7, 7), np.uint8)).astype(bool)
+
+
 def segment_2d(rgb: np.ndarray) -> list[np.ndarray]:
-    """Objects of a table-top image: pixels far in colour from the border's median, as regions."""
+    """Objects of a table-top image, without depth: regions inside the table that differ from it.
+
+    The table is the dominant colour; its largest region's convex hull bounds the search; pixels
+    there far in colour from the table, grouped into connected regions, are the objects.
+    """
     lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB).astype(np.float32)
-    border = np.concatenate([lab[0], lab[-1], lab[:, 0], lab[:, -1]])
-    distance = np.linalg.norm(lab - np.median(border, axis=0), axis=2)
-    foreground = (distance > 25).astype(np.uint8)
+    distance = np.linalg.norm(lab - _dominant_colour(lab), axis=2)
+    table = _largest_region_hull(distance < 12)
+    if not table.any():
+        table = np.ones(distance.shape, bool)
+    foreground = ((distance > 25) & table).astype(np.uint8)
     foreground = cv2.morphologyEx(foreground, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
     count, labels, stats, centroids = cv2.connectedComponentsWithStats(foreground)
     min_area = MIN_REGION_SHARE * rgb.shape[0] * rgb.shape[1]

@@ -7,11 +7,14 @@ import stat
 import threading
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
+from annotation_db.queries import environment_image
 from backend.services.admin_token import ensure_admin_token, token_matches
 from backend.services.bootstrap import Services, start_services
+from backend.services.identify import segment_2d
 from backend.services.registry import ModelRegistry, ServedModel
 from backend.services.training import Retrainer
 from backend.settings import Settings
@@ -137,5 +140,15 @@ def test_sim_seed_stores_the_22_paper_environments(tmp_path: Path) -> None:
         assert all(len(outline) >= 3 for e in envs.values() for _, outline in e.outlines)
         assert services.registry.version is not None
         assert any(t.is_gold for t in services.catalog.tasks.values())
+        right_count = 0
+        with services.factory() as session:
+            for env_id, info in envs.items():
+                png = environment_image(session, env_id)
+                assert png is not None
+                image = cv2.cvtColor(
+                    cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB
+                )
+                right_count += len(segment_2d(image)) == len(info.object_ids)
+        assert right_count >= 20  # the 2D fallback of /identify: touching blocks may merge
     finally:
         services.close()
