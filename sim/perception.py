@@ -13,7 +13,6 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-from scipy.ndimage import find_objects
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
@@ -278,7 +277,7 @@ def _cluster_labels(
     labels = connected_components(graph, directed=False)[1]
     counts = np.bincount(labels)
     near = (labels[src] != labels[dst]) & (dist2 < params.attach_distance**2)
-    strip = _strips(shape, labels, counts, us, vs)
+    strip = _strips(labels, counts, us, vs)
     small = (counts < params.fragment_pixels) | strip
     stands_alone = ~strip & (counts >= params.min_cluster_pixels)
     adopt = np.where(stands_alone, np.arange(counts.size), -1)
@@ -340,21 +339,18 @@ def _on_footprint(part: np.ndarray, whole: np.ndarray, params: ExtractionParams)
     return bool(inside.mean() >= 0.9)
 
 
-def _strips(
-    shape: tuple[int, int], labels: np.ndarray, counts: np.ndarray, us: np.ndarray, vs: np.ndarray
-) -> np.ndarray:
+def _strips(labels: np.ndarray, counts: np.ndarray, us: np.ndarray, vs: np.ndarray) -> np.ndarray:
     """Which components are thin strips: about as many pixels as their bounding box is long.
 
     A block seen whole fills its box (even a 1 cm x 12 cm bar has a few pixels per row); the
     leftover column of a face seen edge-on does not.
     """
-    label_image = np.zeros(shape, dtype=np.int32)
-    label_image[vs, us] = labels + 1
-    boxes = find_objects(label_image, max_label=counts.size)
-    longest = np.array(
-        [max(b[0].stop - b[0].start, b[1].stop - b[1].start) if b else 0 for b in boxes]
-    )
-    return counts < 2.5 * longest
+    order = np.argsort(labels, kind="stable")
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    u, v = us[order], vs[order]
+    width = np.maximum.reduceat(u, starts) - np.minimum.reduceat(u, starts) + 1
+    height = np.maximum.reduceat(v, starts) - np.minimum.reduceat(v, starts) + 1
+    return counts < 2.5 * np.maximum(width, height)
 
 
 def _hull_mask(
