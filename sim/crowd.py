@@ -9,6 +9,8 @@ with its own reading of the words (:class:`Annotator`):
   other positional words), and for ``tall``, ``thin``, ``big`` ... (``sim.descriptions``);
 - colour tolerance: whether wood is ``yellow`` or ``white``, yellow ``white`` and so on;
 - strictness with geometry words (an exponent on their degrees);
+- how much height and size are judged by the look in the camera view rather than in reality (a
+  bar pointing away from the camera looks tall);
 - perception noise: every look at a scene jitters its sense of positions and sizes;
 - how generous a selection is: a block is selected if it fits at least ``selection_ratio`` of
   the best fit; some annotators sometimes click only the single best block;
@@ -80,6 +82,7 @@ def _random_annotator(annotator_id: str, rng: np.random.Generator) -> Annotator:
         softness=u(0.05, 0.12),
         geometry_strictness=u(0.6, 1.6),
         colour_tolerance=u(0.0, 1.0),
+        image_reliance=u(0.0, 0.6),
     )
     return Annotator(
         id=annotator_id,
@@ -142,7 +145,8 @@ def annotate(
         )
     view = scene if isinstance(scene, SceneView) else scene_view(scene)
     words = _read_symbols(annotator, symbols, rng)
-    ranks = ranks_from_measures(view.measures, _context(view, words, annotator))
+    context = _context(view, words, annotator)
+    ranks = ranks_from_measures(view.measures, context, annotator.reading.image_reliance)
     jitter = rng.normal(0.0, annotator.perception_noise, (len(ranks), len(view.block_ids)))
     noisy = {k: np.clip(v + e, 0.0, 1.0) for (k, v), e in zip(ranks.items(), jitter, strict=True)}
     degrees = degrees_from_ranks(noisy, view.colours, annotator.reading)

@@ -8,10 +8,11 @@ smallest block, 1 = the other extreme; all 0.5 when the scene shows no real diff
 soft threshold says how far from the extreme a block still counts: ``left`` is
 ``sigmoid((threshold - u_x) / softness)``. Positions are as seen from the head camera, with
 perspective: ``left`` is to the left in its view, ``top`` higher in it (far from the robot).
-``tall``/``short`` read the block's height, ``thin``/``wide`` its apparent slenderness (width
-across the view against its apparent height), ``small``/``big`` its size (volume, and a long block
-looks bigger; turning a block does not change its size). Colour words read the block's paint,
-with a tolerance for near colours (is wood ``yellow``?).
+``tall``/``short`` read the block's height, ``thin``/``wide`` how slender it looks (width across
+the view against height in the view), ``small``/``big`` its size (volume, and a long block looks
+bigger); for height and size a reading mixes the real ones with how they look in the view, where
+a bar pointing away looks tall and a near block big (``image_reliance``). Colour words read the
+block's paint, with a tolerance for near colours (is wood ``yellow``?).
 
 **Descriptions (paper section IV-B-1).** :func:`generate_descriptions` enumerates every set of up
 to four non-contradictory symbols and keeps, for each block, the sets a person could use for it:
@@ -74,7 +75,6 @@ COLOUR_CONFUSION: dict[tuple[str, str], float] = {
 MIN_DEGREE = 1e-3
 POSITION_MIN_RANGE = 0.04  # metres: closer than this, nobody is "more left" than anyone
 GEOMETRY_MIN_RANGE = float(np.log(1.25))  # a 25 % difference is the least people call "bigger"
-APPARENT_HEIGHT_WEIGHTS = (0.6, 0.6)  # image height ~ 0.6 z + 0.6 depth (camera ~45 deg down)
 #: Where people look from: the robot's head camera (eye, target; table frame, metres). Fixed here
 #: so that the committed descriptions do not change when the simulated camera is tuned.
 VIEWPOINT = ((0.0, -0.62, 0.72), (0.0, 0.0, 0.0))
@@ -99,6 +99,7 @@ class Interpretation:
     softness: float = 0.08  # width of the soft threshold (on the 0..1 rank scale)
     geometry_strictness: float = 1.0  # exponent on geometry degrees (> 1: stricter)
     colour_tolerance: float = 0.2  # 0: colours must match exactly; 1: near colours count a lot
+    image_reliance: float = 0.25  # 0: real height and size; 1: as they look in the view
 
 
 DESCRIBER = Interpretation()
@@ -141,12 +142,6 @@ def _rank_scale(values: np.ndarray, min_range: float,
     return np.clip((values - lo) / (hi - lo), 0.0, 1.0)
 
 
-def _extents(block: Block) -> tuple[float, float]:
-    """The block's footprint extent along x (across the view) and y (depth)."""
-    corners = block.footprint()
-    return float(np.ptp(corners[:, 0])), float(np.ptp(corners[:, 1]))
-
-
 def block_colour_name(block: Block) -> str:
     """The block's named colour (an ``rgb`` block gets the nearest named colour)."""
     if block.color is not None:
@@ -156,33 +151,47 @@ def block_colour_name(block: Block) -> str:
     return names[int(np.argmin([np.sum((rgb - np.asarray(COLORS[n])) ** 2) for n in names]))]
 
 
-def _view_positions(scene: Scene) -> dict[str, np.ndarray]:
-    """Where each block's centre appears from :data:`VIEWPOINT`: across (x, to the right) and up
-    (y, towards the image top, i.e. away from the robot), in metres at the table centre's
-    distance, so perspective moves far blocks towards the middle as people see it."""
+def _view_frame() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    """Eye, forward, right and up axes of :data:`VIEWPOINT`, and its distance to the target."""
     eye, target = (np.asarray(v, dtype=np.float64) for v in VIEWPOINT)
     forward = (target - eye) / np.linalg.norm(target - eye)
     right = np.cross(forward, (0.0, 0.0, 1.0))
     right /= np.linalg.norm(right)
-    up = np.cross(right, forward)
-    centres = np.array([[*b.position, b.size[2] / 2] for b in scene.blocks]) - eye
-    depth = centres @ forward
-    scale = np.linalg.norm(target - eye) / depth
-    return {"x": (centres @ right) * scale, "y": (centres @ up) * scale}
+    return eye, forward, right, np.cross(right, forward), float(np.linalg.norm(target - eye))
+
+
+def _project(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Points (..., 3) as seen from :data:`VIEWPOINT`: across (to the right) and up (towards the
+    image top), in metres at the target's distance, with perspective."""
+    eye, forward, right, up, distance = _view_frame()
+    rel = points - eye
+    scale = distance / (rel @ forward)
+    return (rel @ right) * scale, (rel @ up) * scale
+
+
+def _corners(block: Block) -> np.ndarray:
+    """The block's eight corners, shape (8, 3)."""
+    footprint = block.footprint()
+    return np.vstack([np.column_stack([footprint, np.full(4, z)]) for z in (0.0, block.size[2])])
 
 
 def scene_measures(scene: Scene) -> dict[str, np.ndarray]:
-    """Each block's raw ground-truth measures (metres, log scales), one array per measure."""
-    extents = np.array([_extents(b) for b in scene.blocks])
-    width, depth = extents[:, 0], extents[:, 1]
-    height = np.array([b.size[2] for b in scene.blocks])
-    apparent_height = APPARENT_HEIGHT_WEIGHTS[0] * height + APPARENT_HEIGHT_WEIGHTS[1] * depth
+    """Each block's ground-truth measures, one array per measure: where its centre appears from
+    the head camera (x, y), its real height and size and how tall and big it looks in the view
+    (logs), and how slender it looks (log width across the view - half log apparent height)."""
+    centres = np.array([[*b.position, b.size[2] / 2] for b in scene.blocks])
+    x, y = _project(centres)
+    across, up = _project(np.stack([_corners(b) for b in scene.blocks]))  # (n_blocks, 8)
+    seen_width, seen_height = np.ptp(across, axis=1), np.ptp(up, axis=1)
     sides = np.array([b.size for b in scene.blocks])
     return {
-        **_view_positions(scene),
-        "log_height": np.log(height),
-        "slenderness": np.log(width) - 0.5 * np.log(apparent_height),
+        "x": x,
+        "y": y,
+        "log_height": np.log(sides[:, 2]),
+        "log_seen_height": np.log(seen_height),
+        "slenderness": np.log(seen_width) - 0.5 * np.log(seen_height),
         "log_size": np.log(sides.prod(axis=1)) + 0.5 * np.log(sides.max(axis=1)),
+        "log_seen_size": np.log(seen_width * seen_height),
     }
 
 
@@ -196,15 +205,24 @@ RANKS: dict[str, tuple[str, float]] = {
 }
 
 
-def ranks_from_measures(measures: dict[str, np.ndarray],
-                        context: np.ndarray | None = None) -> dict[str, np.ndarray]:
-    """The measures ranked on 0..1 among the ``context`` blocks (a boolean mask; default all)."""
-    return {r: _rank_scale(measures[m], least, context) for r, (m, least) in RANKS.items()}
+def ranks_from_measures(measures: dict[str, np.ndarray], context: np.ndarray | None = None,
+                        image_reliance: float = 0.0) -> dict[str, np.ndarray]:
+    """The measures ranked on 0..1 among the ``context`` blocks (a boolean mask; default all).
+
+    ``image_reliance`` in 0..1 says how much height and size are judged by how the block looks
+    in the view (a bar pointing away looks tall, a near block looks big) rather than by its real
+    height and size.
+    """
+    w = image_reliance
+    judged = dict(measures)
+    judged["log_height"] = (1 - w) * measures["log_height"] + w * measures["log_seen_height"]
+    judged["log_size"] = (1 - w) * measures["log_size"] + w * measures["log_seen_size"]
+    return {r: _rank_scale(judged[m], least, context) for r, (m, least) in RANKS.items()}
 
 
-def scene_ranks(scene: Scene) -> dict[str, np.ndarray]:
+def scene_ranks(scene: Scene, image_reliance: float = 0.0) -> dict[str, np.ndarray]:
     """The measures ranked within the scene on 0..1: u_x, u_y, u_height, u_width, u_size."""
-    return ranks_from_measures(scene_measures(scene))
+    return ranks_from_measures(scene_measures(scene), image_reliance=image_reliance)
 
 
 def colour_degrees(colours: list[str], tolerance: float) -> np.ndarray:
@@ -245,7 +263,7 @@ def degrees_from_ranks(
 def symbol_degrees(scene: Scene, reading: Interpretation = DESCRIBER) -> np.ndarray:
     """How much each symbol (rows, :data:`SYMBOLS` order) applies to each block (columns)."""
     colours = [block_colour_name(b) for b in scene.blocks]
-    return degrees_from_ranks(scene_ranks(scene), colours, reading)
+    return degrees_from_ranks(scene_ranks(scene, reading.image_reliance), colours, reading)
 
 
 def description_scores(degrees: np.ndarray, symbols: tuple[str, ...]) -> np.ndarray:

@@ -85,11 +85,18 @@ def test_clear_colour_descriptions_in_category_1_are_answered_alike(answers, des
 
 
 def test_ambiguous_descriptions_split_the_crowd(answers, scenes) -> None:
-    """'red' among several red blocks: annotators' selections vary, most include several blocks."""
-    reds = [a for a in answers if a.environment == "e4_1" and a.description == ("red",)]
-    assert reds
-    assert np.mean([len(a.selected) > 1 for a in reds]) > 0.5
-    assert len({a.selected for a in reds}) > 1
+    """A lone colour word where several blocks have that colour: most select several blocks."""
+
+    def shared_colour(a) -> bool:
+        word = a.description[0]
+        return sum(b.color == word for b in scenes[a.environment].blocks) >= 2
+
+    ambiguous = [a for a in answers if len(a.description) == 1 and
+                 a.description[0] in {"red", "green", "blue", "yellow", "white"} and
+                 shared_colour(a)]
+    assert len(ambiguous) >= 30
+    assert np.mean([len(a.selected) > 1 for a in ambiguous]) > 0.5
+    assert len({(a.environment, a.selected) for a in ambiguous}) > len(ambiguous) // 10
 
 
 def test_thresholds_decide_how_far_left_counts_as_left() -> None:
