@@ -91,9 +91,13 @@ def test_ambiguous_descriptions_split_the_crowd(answers, scenes) -> None:
         word = a.description[0]
         return sum(b.color == word for b in scenes[a.environment].blocks) >= 2
 
-    ambiguous = [a for a in answers if len(a.description) == 1 and
-                 a.description[0] in {"red", "green", "blue", "yellow", "white"} and
-                 shared_colour(a)]
+    ambiguous = [
+        a
+        for a in answers
+        if len(a.description) == 1
+        and a.description[0] in {"red", "green", "blue", "yellow", "white"}
+        and shared_colour(a)
+    ]
     assert len(ambiguous) >= 30
     assert np.mean([len(a.selected) > 1 for a in ambiguous]) > 0.5
     assert len({(a.environment, a.selected) for a in ambiguous}) > len(ambiguous) // 10
@@ -156,3 +160,24 @@ def test_agreement_is_highest_on_simple_scenes_and_lowest_on_crowded_ones(
     assert summary[1]["modal_agreement"] > summary[5]["modal_agreement"]
     assert summary[1]["mean_selected"] < summary[5]["mean_selected"]
     assert all(0.8 < s["intended_selected"] <= 1.0 for s in summary.values())
+
+
+def test_a_bar_pointing_away_looks_tall_only_to_those_who_trust_the_image() -> None:
+    """A 12 cm bar lying along the view against a 6 cm cube: 'tall' by reality is the cube."""
+    scene = parse_scene(
+        {
+            "blocks": [
+                {"id": "bar", "color": "red", "size": [0.04, 0.12, 0.04], "position": [-0.1, 0.0]},
+                {"id": "cube", "color": "red", "size": [0.06, 0.06, 0.06], "position": [0.1, 0.0]},
+            ]
+        }
+    )
+
+    def person(reliance: float) -> Annotator:
+        return Annotator(
+            "sim-x", Interpretation(image_reliance=reliance), 0.0, 0.9, 0.0, 0.0, 0.0, 0.0
+        )
+
+    rng = np.random.default_rng(0)
+    assert annotate(person(0.0), scene, ["tall"], rng) == ("cube",)
+    assert annotate(person(1.0), scene, ["tall"], rng) == ("bar",)
