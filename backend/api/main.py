@@ -32,7 +32,7 @@ from backend.api.routes import (
     selections,
     tasks,
 )
-from backend.api.routes.identify import AnswerCache
+from backend.api.routes.identify import HEAVY_AT_ONCE, AnswerCache
 from backend.api.routes.pages import FRONTEND_DIR
 from backend.services.bootstrap import Services, start_services
 from backend.settings import Settings, get_settings
@@ -148,6 +148,7 @@ def create_app(
     app.state.player_limiter = RateLimiter(PLAYERS_PER_MINUTE_PER_CLIENT)
     app.state.token_cache = TokenCache()
     app.state.identify_cache = AnswerCache(settings.identify_cache_size)
+    app.state.heavy_identify = asyncio.Semaphore(HEAVY_AT_ONCE)
     app.add_exception_handler(RequestValidationError, _on_validation_error)
     app.add_exception_handler(StarletteHTTPException, _on_http_error)
     for module in ROUTERS:

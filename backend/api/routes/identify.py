@@ -6,6 +6,7 @@ scenes and images are rendered or segmented in the thread pool.
 
 from __future__ import annotations
 
+import asyncio
 import json
 from collections import OrderedDict
 
@@ -67,22 +68,29 @@ def _unprocessable(detail: str, **extra: object) -> JSONResponse:
     return JSONResponse({"detail": detail, **extra}, status_code=422)
 
 
-async def _environment(services: Services, body: IdentifyRequest) -> Environment:
+#: Scenes and images cost a render or a segmentation each: at most this many at once, so a
+#: flood of them queues instead of taking every worker thread from the game.
+HEAVY_AT_ONCE = 2
+
+
+async def _environment(request: Request, services: Services, body: IdentifyRequest) -> Environment:
     if body.environment_id is not None:
         info = services.catalog.environments.get(body.environment_id)
         if info is None:
             raise IdentifyError(errors.ENVIRONMENT_NOT_FOUND.format(id=body.environment_id))
         return info.environment
-    if body.scene is not None:
-        return await run_in_threadpool(environment_from_scene, body.scene)
-    assert body.image is not None  # the schema requires exactly one source
-    return await run_in_threadpool(
-        environment_from_image,
-        body.image,
-        body.labels,
-        body.depth,
-        services.settings.max_image_pixels,
-    )
+    heavy: asyncio.Semaphore = request.app.state.heavy_identify
+    async with heavy:
+        if body.scene is not None:
+            return await run_in_threadpool(environment_from_scene, body.scene)
+        assert body.image is not None  # the schema requires exactly one source
+        return await run_in_threadpool(
+            environment_from_image,
+            body.image,
+            body.labels,
+            body.depth,
+            services.settings.max_image_pixels,
+        )
 
 
 @router.post(
@@ -108,7 +116,7 @@ async def identify(body: IdentifyRequest, request: Request) -> Response:
     if body.environment_id is not None and (answer := cache.get(key)) is not None:
         return Response(answer, media_type="application/json")
     try:
-        env = await _environment(services, body)
+        env = await _environment(request, services, body)
         answer = _encode(score_objects(served, env, symbols), served.version)
     except (IdentifyError, InvalidEnvironmentError) as exc:
         return _unprocessable(str(exc))
