@@ -35,7 +35,8 @@ function storeToken(token) {
 
 /** Call an admin route with the bearer token. */
 function adminRequest(path, options = {}) {
-  return request(path, { ...options, headers: { ...(options.headers || {}), Authorization: `Bearer ${state.token}` } });
+  const headers = { ...(options.headers || {}), Authorization: `Bearer ${state.token}` };
+  return request(path, { ...options, headers });
 }
 
 // ---- banners -------------------------------------------------------------------
@@ -268,6 +269,7 @@ async function followJob(jobId) {
       await sleep(POLL_MS);
     }
   } catch (error) {
+    if (error instanceof ApiError && error.status === 404) forgetJob(); // e.g. after a server restart
     handleError(error, "Lost track of the retrain job");
   } finally {
     state.polling = false;
@@ -275,15 +277,20 @@ async function followJob(jobId) {
   }
 }
 
-/** A job ended: say how. */
-function finishJob(job) {
+/** Stop following the stored job after a reload. */
+function forgetJob() {
   try {
     sessionStorage.removeItem(JOB_KEY);
   } catch {
     // nothing stored
   }
+}
+
+/** A job ended: say how. */
+function finishJob(job) {
+  forgetJob();
   if (job.state === "done") showNotice(`Retraining done: model ${job.model_version} is now active.`);
-  else showError(`Retraining failed: ${job.message}. The previous model stays active.`);
+  else showError(`Retraining failed: ${job.message.replace(/\.$/, "")}. The previous model stays active.`);
 }
 
 /** After a reload, keep following a job this tab started. */
