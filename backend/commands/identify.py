@@ -42,32 +42,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(several descriptions: OUT.png, OUT-2.png, ...)",
     )
     parser.add_argument(
-        "--model", metavar="MODEL.json", help="a model file (default: the current model)"
+        "--model",
+        metavar="MODEL.json",
+        help="a model file (default: the store's active model, the one `deixis serve` uses)",
     )
     parser.add_argument(
         "--seed", type=int, default=0, help="seed of the blocks' colour variation (default: 0)"
     )
 
 
-def _load_model(path: str | None) -> IdentificationModel:
+def _load_model(path: str | None) -> tuple[str, IdentificationModel]:
+    """The model and its version: from ``path``, else the store's active model version."""
     from backend.identification.model import IdentificationModel, ModelFileError
 
     if path is not None:
         try:
-            return IdentificationModel.load(path)
+            model = IdentificationModel.load(path)
         except ModelFileError as exc:
             raise CommandError(str(exc)) from None
+        return model.version_, model
+    from backend.services.models import NoActiveModelError, current_model
+
     try:
-        from backend.services.models import current_model  # type: ignore[import-not-found]
-    except ImportError:
-        raise CommandError(
-            "no current model is available here; pass --model MODEL.json "
-            "(train one with `deixis train`)"
-        ) from None
-    model = current_model()
-    if model is None:
-        raise CommandError("there is no current model yet; pass --model MODEL.json")
-    return model  # type: ignore[no-any-return]
+        return current_model()
+    except NoActiveModelError as exc:
+        raise CommandError(str(exc)) from None
 
 
 def _parse_descriptions(model: IdentificationModel, texts: list[str]) -> list[tuple[str, ...]]:
@@ -106,7 +105,7 @@ def _observe(scene_path: str, seed: int) -> Observation:
 
 
 def _answer(
-    model: IdentificationModel, observation: Observation, symbols: tuple[str, ...]
+    model: IdentificationModel, version: str, observation: Observation, symbols: tuple[str, ...]
 ) -> dict[str, Any]:
     from backend.identification.environment import InvalidEnvironmentError
 
@@ -123,7 +122,7 @@ def _answer(
         "description": list(symbols),
         "objects": [{"id": oid, "probability": round(p, 6)} for oid, p in ranked],
         "missed": list(observation.missed),
-        "model": {"version": model.version_},
+        "model": {"version": version},
     }
 
 
@@ -165,11 +164,11 @@ def _save_image(path: Path, observation: Observation, answer: dict[str, Any]) ->
 def run(args: argparse.Namespace) -> int:
     """Identify each description's object in the scene; print JSON lines or a table."""
     images = _image_paths(args.image, len(args.description)) if args.image else []
-    model = _load_model(args.model)
+    version, model = _load_model(args.model)
     descriptions = _parse_descriptions(model, args.description)
     observation = _observe(args.scene, args.seed)
     for k, symbols in enumerate(descriptions):
-        answer = _answer(model, observation, symbols)
+        answer = _answer(model, version, observation, symbols)
         print(json.dumps(answer) if args.json else _table(answer))
         if images:
             _save_image(images[k], observation, answer)

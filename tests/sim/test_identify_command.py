@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -35,7 +36,9 @@ def scene_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
-def _deixis(*args: str | Path) -> subprocess.CompletedProcess[str]:
+def _deixis(
+    *args: str | Path, env: dict[str, str] | None = None
+) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         # Not `-m backend.cli`: run as __main__, the module's CommandError is a different class.
         [sys.executable, "-c", ENTRY, "identify", *map(str, args)],
@@ -43,6 +46,7 @@ def _deixis(*args: str | Path) -> subprocess.CompletedProcess[str]:
         capture_output=True,
         text=True,
         timeout=60,
+        env=env,
     )
 
 
@@ -122,3 +126,11 @@ def test_invalid_scene_exits_2(model_file: Path, tmp_path: Path) -> None:
     result = _deixis("--scene", bad, "--description", "red", "--model", model_file)
     assert result.returncode == 2
     assert "block 'a'" in result.stderr and "outside the workspace" in result.stderr
+
+
+def test_without_a_model_file_the_store_must_have_one(scene_file: Path, tmp_path: Path) -> None:
+    env = {**os.environ, "DEIXIS_DATA_DIR": str(tmp_path / "empty-store")}
+    result = _deixis("--scene", scene_file, "--description", "red", env=env)
+    assert result.returncode == 2
+    assert "no active model" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
