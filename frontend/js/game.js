@@ -410,7 +410,7 @@ function showFeedback(task, outcome, selected, guess) {
 /** One sentence comparing the player's answer with the model's guess. */
 function verdict(outcome, selected, guessId) {
   if (!guessId || outcome === "skip") return "";
-  if (outcome === "none") return "The model always picks something; your answer tells it when nothing fits.";
+  if (outcome === "none") return "Noted that nothing fits; the model always picks one object anyway.";
   if (selected.includes(guessId)) return "The model agrees with you.";
   return "The model guessed differently; answers like yours teach it.";
 }
