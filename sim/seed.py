@@ -12,7 +12,8 @@ is an identification left empty by that; the counts are in :attr:`SeedBuild.repo
 ``deixis evaluate --data``, plus ``content_hash``, ``synthetic`` and ``report``),
 ``images/<env>.png`` (the camera image) and ``masks/<env>/<object id>.png`` (one 0/255 mask
 per extracted object). The content hash covers the scene files, the descriptions file and the
-simulator code that produces the data, so the cache is rebuilt whenever any of them changes.
+simulator and feature code that produces the data, so the cache is rebuilt whenever any of them
+changes.
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ _SIM_DIR = Path(__file__).resolve().parent
 #: Code whose output is in the seed data: a change to any of these rebuilds the cache.
 _HASHED_CODE = ("scene.py", "world.py", "camera.py", "perception.py", "observe.py",
                 "descriptions.py", "crowd.py", "seed.py")
+_HASHED_BACKEND = ("backend/identification/features.py", "backend/identification/environment.py")
 
 
 class SeedDataError(RuntimeError):
@@ -73,7 +75,8 @@ class SeedBuild:
 def content_hash() -> str:
     """SHA-256 of everything the seed data is made from (scenes, descriptions, simulator code)."""
     digest = hashlib.sha256(f"{SEED_FORMAT}/{SEED_VERSION}/{CROWD_SEED}".encode())
-    files = [*paper_scene_paths(), DESCRIPTIONS_PATH, *(_SIM_DIR / f for f in _HASHED_CODE)]
+    files = [*paper_scene_paths(), DESCRIPTIONS_PATH, *(_SIM_DIR / f for f in _HASHED_CODE),
+             *(_SIM_DIR.parent / f for f in _HASHED_BACKEND)]
     for path in files:
         if path.exists():
             digest.update(path.name.encode())
