@@ -94,6 +94,7 @@ def start_services(settings: Settings, say: Say = print) -> Services:
     registry = ModelRegistry()
     retrainer = Retrainer(factory, registry, settings.auto_retrain_every)
     retrainer.fail_interrupted_jobs()
+    retrainer.start()  # also runs jobs queued by other processes or before a restart
     _ensure_model(factory, registry, say)
     token, generated = ensure_admin_token(settings)
     if generated:

@@ -7,15 +7,16 @@ failed job leaves the previous model active and serving.
 from __future__ import annotations
 
 import logging
-import queue
 import threading
+import time
 from collections.abc import Callable
+from datetime import timedelta
 from typing import Any
 
-from sqlalchemy import select, update
+from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
-from annotation_db.models import ModelVersion, RetrainJob
+from annotation_db.models import ModelVersion, RetrainJob, utcnow
 from annotation_db.queries import activate_model_version, update_job
 from annotation_db.session import transaction
 from annotation_db.training import TrainingSnapshot, training_snapshot
@@ -26,7 +27,11 @@ from backend.services.registry import ModelRegistry, ServedModel
 
 log = logging.getLogger(__name__)
 Progress = Callable[[float, str], None]
-INTERRUPTED = "interrupted by a server restart; start a new retrain"
+INTERRUPTED = "interrupted: its server stopped while training; start a new retrain"
+#: How often each process's worker looks for queued jobs (queued locally: at once).
+POLL_SECONDS = 2.0
+#: A running job not updated for this long belongs to a server that died.
+STALE_AFTER_SECONDS = 120.0
 
 
 def cross_validation_metrics(dataset: Dataset) -> dict[str, Any]:
@@ -103,26 +108,38 @@ def _store_version(
 
 
 class Retrainer:
-    """Queues retrain jobs and runs them, one at a time, on a daemon thread."""
+    """Runs retrain jobs from the ``retrain_jobs`` table, one at a time, on a daemon thread.
+
+    Any process may queue a job (a row); every process's worker polls for queued jobs and claims
+    one with a conditional UPDATE (``... WHERE state = 'queued'``), so with several replicas on
+    one database exactly one of them runs each job; the others load the new version through
+    :meth:`ModelRegistry.load_active`.
+    """
 
     def __init__(
-        self, factory: sessionmaker[Session], registry: ModelRegistry, auto_every: int = 0
+        self,
+        factory: sessionmaker[Session],
+        registry: ModelRegistry,
+        auto_every: int = 0,
+        poll_seconds: float = POLL_SECONDS,
     ) -> None:
         self._factory = factory
         self._registry = registry
         self._auto_every = auto_every
-        self._queue: queue.Queue[int] = queue.Queue()
+        self._poll_seconds = poll_seconds
+        self._wake = threading.Event()
         self._lock = threading.Lock()
         self._worker: threading.Thread | None = None
         self._new_selections = 0
 
-    def fail_interrupted_jobs(self) -> int:
-        """Mark jobs a crashed or stopped server left queued or running as failed."""
+    def fail_interrupted_jobs(self, stale_after: float = STALE_AFTER_SECONDS) -> int:
+        """Mark running jobs not updated for ``stale_after`` seconds failed (their server died)."""
+        cutoff = utcnow() - timedelta(seconds=stale_after)
         with transaction(self._factory) as session:
             result = session.execute(
                 update(RetrainJob)
-                .where(RetrainJob.state.in_(("queued", "running")))
-                .values(state="failed", message=INTERRUPTED)
+                .where(RetrainJob.state == "running", RetrainJob.updated_at <= cutoff)
+                .values(state="failed", message=INTERRUPTED, updated_at=utcnow())
             )
             return int(result.rowcount or 0)  # type: ignore[attr-defined]
 
@@ -133,8 +150,8 @@ class Retrainer:
             session.add(job)
             session.flush()
             job_id = job.id
-        self._queue.put(job_id)
-        self._ensure_worker()
+        self.start()
+        self._wake.set()
         return job_id
 
     def job(self, job_id: int) -> RetrainJob | None:
@@ -154,29 +171,54 @@ class Retrainer:
         return self.submit(include_synthetic=True) if due else None
 
     def wait_idle(self, timeout: float = 60.0) -> bool:
-        """Block until every queued job has finished (for tests and shutdown)."""
-        done = threading.Event()
+        """Block until no job is queued or running (for tests and shutdown)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self._factory() as session:
+                busy = session.scalar(
+                    select(func.count())
+                    .select_from(RetrainJob)
+                    .where(RetrainJob.state.in_(("queued", "running")))
+                )
+            if not busy:
+                return True
+            time.sleep(0.05)
+        return False
 
-        def waiter() -> None:
-            self._queue.join()
-            done.set()
-
-        threading.Thread(target=waiter, daemon=True).start()
-        return done.wait(timeout)
-
-    def _ensure_worker(self) -> None:
+    def start(self) -> None:
+        """Start the worker thread (idempotent)."""
         with self._lock:
             if self._worker is None or not self._worker.is_alive():
                 self._worker = threading.Thread(target=self._work, name="retrainer", daemon=True)
                 self._worker.start()
 
+    def _claim(self) -> RetrainJob | None:
+        """The oldest queued job, now marked running by this process, if any."""
+        with transaction(self._factory) as session:
+            job_id = session.scalar(
+                select(RetrainJob.id).where(RetrainJob.state == "queued").order_by(RetrainJob.id)
+            )
+            if job_id is None:
+                return None
+            claimed = session.execute(
+                update(RetrainJob)
+                .where(RetrainJob.id == job_id, RetrainJob.state == "queued")
+                .values(state="running", progress=0.0, message="starting", updated_at=utcnow())
+            )
+            if claimed.rowcount != 1:  # type: ignore[attr-defined]
+                return None  # another process took it first
+        return self.job(job_id)
+
     def _work(self) -> None:
         while True:
-            job_id = self._queue.get()
+            self._wake.wait(self._poll_seconds)
+            self._wake.clear()
             try:
-                self._run(job_id)
-            finally:
-                self._queue.task_done()
+                while (job := self._claim()) is not None:
+                    self._run(job)
+                self.fail_interrupted_jobs()
+            except Exception:  # the database may be briefly unavailable: try again later
+                log.exception("the retrain worker failed to read the job queue")
 
     def _progress(self, job_id: int) -> Progress:
         def report(fraction: float, message: str) -> None:
@@ -185,24 +227,19 @@ class Retrainer:
 
         return report
 
-    def _run(self, job_id: int) -> None:
-        job = self.job(job_id)
-        if job is None:
-            return
-        with transaction(self._factory) as session:
-            update_job(session, job_id, state="running", progress=0.0, message="starting")
+    def _run(self, job: RetrainJob) -> None:
         try:
-            served = train_and_store(self._factory, job.include_synthetic, self._progress(job_id))
+            served = train_and_store(self._factory, job.include_synthetic, self._progress(job.id))
         except Exception as exc:  # a failed retrain must never take the server down
-            log.exception("retrain job %s failed", job_id)
+            log.exception("retrain job %s failed", job.id)
             with transaction(self._factory) as session:
-                update_job(session, job_id, state="failed", message=f"retraining failed: {exc}")
+                update_job(session, job.id, state="failed", message=f"retraining failed: {exc}")
             return
         self._registry.swap(served)
         with transaction(self._factory) as session:
             update_job(
                 session,
-                job_id,
+                job.id,
                 state="done",
                 progress=1.0,
                 message=f"model {served.version} is active",

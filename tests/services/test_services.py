@@ -152,3 +152,36 @@ def test_sim_seed_stores_the_22_paper_environments(tmp_path: Path) -> None:
         assert right_count >= 20  # the 2D fallback of /identify: touching blocks may merge
     finally:
         services.close()
+
+
+def test_two_replicas_run_each_queued_job_exactly_once(services: Services) -> None:
+    from sqlalchemy import func, select
+
+    from annotation_db.models import ModelVersion, RetrainJob
+
+    with services.factory() as session:
+        versions_before = session.scalar(select(func.count()).select_from(ModelVersion))
+    other = Retrainer(services.factory, ModelRegistry(), poll_seconds=0.05)
+    other.start()
+    jobs = [services.retrainer.submit(include_synthetic=True) for _ in range(4)]
+    assert services.retrainer.wait_idle(120)
+    with services.factory() as session:
+        states = session.scalars(select(RetrainJob.state).where(RetrainJob.id.in_(jobs))).all()
+        versions_after = session.scalar(select(func.count()).select_from(ModelVersion))
+    assert states == ["done"] * 4
+    assert versions_after == versions_before + 4
+
+
+def test_a_running_job_of_a_dead_server_is_failed(services: Services) -> None:
+    from annotation_db.models import RetrainJob
+    from annotation_db.session import transaction
+
+    with transaction(services.factory) as session:
+        job = RetrainJob(state="running", include_synthetic=True, message="fitting")
+        session.add(job)
+        session.flush()
+        job_id = job.id
+    assert services.retrainer.fail_interrupted_jobs(stale_after=3600) == 0
+    assert services.retrainer.fail_interrupted_jobs(stale_after=0) == 1
+    failed = services.retrainer.job(job_id)
+    assert failed is not None and failed.state == "failed" and "interrupted" in failed.message
