@@ -4,14 +4,32 @@ import { setText } from "./dom.js";
 const DEFAULT_PORT = 8080;
 const PROBE_TIMEOUT_MS = 3000;
 
-/** The demo's port: ?port=N on this page's URL overrides the default 8080. */
-export function demoPort(search = window.location.search) {
-  const port = Number(new URLSearchParams(search).get("port"));
-  return Number.isInteger(port) && port >= 1 && port <= 65535 ? port : DEFAULT_PORT;
+/** A valid TCP port number, or null. */
+function validPort(value) {
+  const port = Number(value);
+  return value !== null && value !== "" && Number.isInteger(port) && port >= 1 && port <= 65535 ? port : null;
+}
+
+/**
+ * The demo's port: ?port=N on this page's URL, else the server's (a "demo_port" field in
+ * GET /health, if the server sends one), else 8080.
+ */
+export function demoPort(search = window.location.search, serverPort = null) {
+  return validPort(new URLSearchParams(search).get("port")) ?? validPort(serverPort) ?? DEFAULT_PORT;
+}
+
+/** The demo port the server announces in /health, or null. */
+async function serverDemoPort() {
+  try {
+    const response = await fetch("/health", { cache: "no-store" });
+    return response.ok ? ((await response.json()).demo_port ?? null) : null;
+  } catch {
+    return null;
+  }
 }
 
 /** The live view's URL: same protocol and host as this page, the demo's port. */
-export function viewerUrl(location = window.location, port = demoPort(location.search)) {
+export function viewerUrl(location, port) {
   return `${location.protocol}//${location.hostname}:${port}/`;
 }
 
@@ -31,8 +49,8 @@ async function reachable(url) {
 
 /** Show the view if the demo is running, else a note on how to start it. */
 async function init() {
-  const port = demoPort();
-  const url = viewerUrl();
+  const port = demoPort(window.location.search, await serverDemoPort());
+  const url = viewerUrl(window.location, port);
   setText("demo-port", String(port));
   const link = document.getElementById("viewer-link");
   link.href = url;
