@@ -8,10 +8,10 @@ smallest block, 1 = the other extreme; all 0.5 when the scene shows no real diff
 soft threshold says how far from the extreme a block still counts: ``left`` is
 ``sigmoid((threshold - u_x) / softness)``. Positions are as seen from the head camera, with
 perspective: ``left`` is to the left in its view, ``top`` higher in it (far from the robot).
-``tall``/``short`` read the block's height, ``thin``/``wide`` how slender it looks (width across
-the view against height in the view), ``small``/``big`` its size (volume, and a long block looks
-bigger); for height and size a reading mixes the real ones with how they look in the view, where
-a bar pointing away looks tall and a near block big (``image_reliance``). Colour words read the
+``tall``/``short`` read the block's height, ``thin``/``wide`` its slenderness (width across the
+view against height), ``small``/``big`` its size (volume, and a long block looks bigger); a
+reading mixes the real ones with how they look in the view, where a bar pointing away looks tall
+and thin and a near block big (``image_reliance``). Colour words read the
 block's paint, with a tolerance for near colours (is wood ``yellow``?).
 
 **Descriptions (paper section IV-B-1).** :func:`generate_descriptions` enumerates every set of up
@@ -75,6 +75,9 @@ COLOUR_CONFUSION: dict[tuple[str, str], float] = {
 MIN_DEGREE = 1e-3
 POSITION_MIN_RANGE = 0.04  # metres: closer than this, nobody is "more left" than anyone
 GEOMETRY_MIN_RANGE = float(np.log(1.25))  # a 25 % difference is the least people call "bigger"
+#: Slenderness (log width - half log height) must differ by this for "thin"/"wide": cubes of
+#: 4 to 6 cm differ by 0.2 and are all just cubes; a standing bar and a cube differ by 0.66.
+SHAPE_MIN_RANGE = 0.35
 #: Where people look from: the robot's head camera (eye, target; table frame, metres). Fixed here
 #: so that the committed descriptions do not change when the simulated camera is tuned.
 VIEWPOINT = ((0.0, -0.62, 0.72), (0.0, 0.0, 0.0))
@@ -177,19 +180,21 @@ def _corners(block: Block) -> np.ndarray:
 
 def scene_measures(scene: Scene) -> dict[str, np.ndarray]:
     """Each block's ground-truth measures, one array per measure: where its centre appears from
-    the head camera (x, y), its real height and size and how tall and big it looks in the view
-    (logs), and how slender it looks (log width across the view - half log apparent height)."""
+    the head camera (x, y); its real height, size and slenderness (log width across the view -
+    half log height) and the same as they look in the view (``seen``; logs)."""
     centres = np.array([[*b.position, b.size[2] / 2] for b in scene.blocks])
     x, y = _project(centres)
     across, up = _project(np.stack([_corners(b) for b in scene.blocks]))  # (n_blocks, 8)
     seen_width, seen_height = np.ptp(across, axis=1), np.ptp(up, axis=1)
     sides = np.array([b.size for b in scene.blocks])
+    across_x = np.stack([b.footprint()[:, 0] for b in scene.blocks])  # width across the view
     return {
         "x": x,
         "y": y,
         "log_height": np.log(sides[:, 2]),
         "log_seen_height": np.log(seen_height),
-        "slenderness": np.log(seen_width) - 0.5 * np.log(seen_height),
+        "slenderness": np.log(np.ptp(across_x, axis=1)) - 0.5 * np.log(sides[:, 2]),
+        "seen_slenderness": np.log(seen_width) - 0.5 * np.log(seen_height),
         "log_size": np.log(sides.prod(axis=1)) + 0.5 * np.log(sides.max(axis=1)),
         "log_seen_size": np.log(seen_width * seen_height),
     }
@@ -200,7 +205,7 @@ RANKS: dict[str, tuple[str, float]] = {
     "u_x": ("x", POSITION_MIN_RANGE),
     "u_y": ("y", POSITION_MIN_RANGE),
     "u_height": ("log_height", GEOMETRY_MIN_RANGE),
-    "u_width": ("slenderness", GEOMETRY_MIN_RANGE),
+    "u_width": ("slenderness", SHAPE_MIN_RANGE),
     "u_size": ("log_size", GEOMETRY_MIN_RANGE),
 }
 
@@ -209,14 +214,15 @@ def ranks_from_measures(measures: dict[str, np.ndarray], context: np.ndarray | N
                         image_reliance: float = 0.0) -> dict[str, np.ndarray]:
     """The measures ranked on 0..1 among the ``context`` blocks (a boolean mask; default all).
 
-    ``image_reliance`` in 0..1 says how much height and size are judged by how the block looks
-    in the view (a bar pointing away looks tall, a near block looks big) rather than by its real
-    height and size.
+    ``image_reliance`` in 0..1 says how much height, size and slenderness are judged by how the
+    block looks in the view (a bar pointing away looks tall and thin, a near block looks big)
+    rather than by the real block.
     """
     w = image_reliance
     judged = dict(measures)
     judged["log_height"] = (1 - w) * measures["log_height"] + w * measures["log_seen_height"]
     judged["log_size"] = (1 - w) * measures["log_size"] + w * measures["log_seen_size"]
+    judged["slenderness"] = (1 - w) * measures["slenderness"] + w * measures["seen_slenderness"]
     return {r: _rank_scale(judged[m], least, context) for r, (m, least) in RANKS.items()}
 
 
