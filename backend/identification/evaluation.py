@@ -86,6 +86,7 @@ def _per_environment(design: Design, scores: Scores) -> Scores:
     env = design.pair_environment
 
     def total(values: np.ndarray) -> np.ndarray:
+        """Sum of ``values`` per environment."""
         return np.bincount(env, weights=values, minlength=n_env)
 
     return Scores(total(scores.n), total(scores.t_lklh), total(scores.kl), total(scores.top1))
