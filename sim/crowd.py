@@ -9,8 +9,10 @@ with its own reading of the words (:class:`Annotator`):
   other positional words), and for ``tall``, ``thin``, ``big`` ... (``sim.descriptions``);
 - colour tolerance: whether wood is ``yellow`` or ``white``, yellow ``white`` and so on;
 - strictness with geometry words (an exponent on their degrees);
-- how much height and size are judged by the look in the camera view rather than in reality (a
-  bar pointing away from the camera looks tall);
+- how much height, size and slenderness are judged by the look in the camera view rather than
+  in reality (a bar pointing away from the camera looks tall and thin);
+- graded words are read among the blocks the colour words leave (``blue left``: the leftmost
+  blue block);
 - perception noise: every look at a scene jitters its sense of positions and sizes;
 - how generous a selection is: a block is selected if it fits at least ``selection_ratio`` of
   the best fit; some annotators sometimes click only the single best block;
