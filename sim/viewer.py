@@ -204,9 +204,8 @@ class DemoViewer:
         """The PR2's meshes as a ViserUrdf under ``/robot``, or None if there is no robot."""
         if self.world.robot is None:
             return None
-        from viser.extras import ViserUrdf
-
         from sim.robot import pr2
+        from sim.viewer_robot import RobotModel
 
         frame = self.server.scene.add_frame("/robot", show_axes=False)
         base_position, base_orientation = p.getBasePositionAndOrientation(
@@ -214,9 +213,7 @@ class DemoViewer:
         )
         frame.position = base_position
         frame.wxyz = xyzw_to_wxyz(base_orientation)
-        urdf = ViserUrdf(self.server, pr2.urdf_path(), root_node_name="/robot")
-        self._urdf_joint_names = urdf.get_actuated_joint_names()
-        return urdf
+        return RobotModel(self.server, pr2.urdf_path(), root="/robot")
 
     # ------------------------------------------------------------------------------ rendering
 
@@ -234,7 +231,7 @@ class DemoViewer:
                 node.wxyz = xyzw_to_wxyz(pose[3:])
                 self._sent_poses[block_id] = pose
             if joints is not None and _changed(self._sent_joints, joints):
-                self.urdf.update_cfg(joints)
+                self.urdf.update(joints)
                 self._sent_joints = joints
 
     def _read_block_poses(self) -> dict[str, np.ndarray]:
@@ -250,7 +247,7 @@ class DemoViewer:
         robot = self.world.robot
         if robot is None or self.urdf is None:
             return None
-        return np.asarray(robot.joint_positions(list(self._urdf_joint_names)))
+        return np.asarray(robot.joint_positions(list(self.urdf.joint_names)))
 
     def _start_threads(self) -> None:
         for target, name in ((self._physics_loop, "physics"), (self._render_loop, "render")):
@@ -288,7 +285,11 @@ class DemoViewer:
             self.error = gui.add_markdown("", visible=False)
             self.status = gui.add_markdown("**Status:** idle")
         self.go_button.on_click(lambda _: self.form.submit())
-        self.form.on_submit(lambda _: self.submit(self.description.value))
+
+        @self.form.on_submit
+        def _(_: Any) -> None:  # the button or Enter; not every keystroke
+            self.submit(self.description.value)
+
         with gui.add_folder("Identification"):
             self.probabilities = gui.add_markdown(_LEGEND)
         with gui.add_folder("Scene"):
@@ -374,6 +375,7 @@ class DemoViewer:
         """Run ``job`` on the worker, then release the busy lock; failures are shown in the GUI."""
 
         def wrapped() -> None:
+            self._set_controls_enabled(False)
             try:
                 job()
             except ValueError as exc:  # bad input or an impossible request: say why
@@ -382,9 +384,16 @@ class DemoViewer:
                 self._set_status(f"failed: {type(exc).__name__}: {exc}")
                 traceback.print_exc()
             finally:
+                self._set_controls_enabled(True)
                 self._busy.release()
 
         return self._worker.submit(wrapped)
+
+    def _set_controls_enabled(self, enabled: bool) -> None:
+        """Grey out the buttons while a run or a scene change is in progress (in every browser)."""
+        for control in (self.go_button, self.random_button, self.reset_button):
+            control.disabled = not enabled
+        self.paper_dropdown.disabled = not enabled or not paper_scene_paths()
 
     def _load_scene(self, scene: Scene) -> None:
         """Build a new pybullet world for ``scene`` and swap it in with fresh nodes."""
@@ -504,7 +513,7 @@ class DemoViewer:
         block = self.world.scene.block(block_id)
         yaw = np.arctan2(*_yaw_sin_cos(pose[3:]))
         self._overlay.append(self.server.scene.add_box(
-            f"/identification/{block_id}", color=tuple(int(c) for c in color),
+            f"/identification/{block_id}", color=np.asarray(color, dtype=np.uint8),
             dimensions=(*(np.asarray(block.size[:2]) + 2 * PLATE_MARGIN), PLATE_HEIGHT),
             position=(pose[0], pose[1], PLATE_HEIGHT / 2),
             wxyz=(np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)), cast_shadow=False,
@@ -612,7 +621,9 @@ def _outcome(result: Any) -> str:
         target = f"identified **{result.identified}**, " if result.identified else ""
         return f"{target}not grasped: {result.error}"
     if result.success:
-        return f"grasped **{result.grasped}** and held it; press Reset to put it back"
+        first_motion = result.timings.get("to_first_motion_s")
+        after = f" (arm moving {first_motion:.1f} s after Go)" if first_motion is not None else ""
+        return f"grasped **{result.grasped}** and held it{after}; press Reset to put it back"
     held = f"lifted **{result.grasped}** instead" if result.grasped else "nothing is held"
     return f"identified **{result.identified}**, but the grasp failed ({held}); press Reset"
 

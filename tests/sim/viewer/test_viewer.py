@@ -81,7 +81,7 @@ def test_the_robot_is_drawn_with_its_pybullet_joint_angles(robot_viewer: DemoVie
     viewer = robot_viewer
     assert viewer.urdf is not None, "the PR2 model should load from sim.robot.pr2"
     robot = viewer.world.robot
-    names = list(viewer.urdf.get_actuated_joint_names())
+    names = list(viewer.urdf.joint_names)
     angles = robot.joint_positions(names)
     np.testing.assert_allclose(viewer._sent_joints, angles, atol=1e-9)
     assert abs(angles[names.index("torso_lift_joint")]) > 0.1  # the initial pose, not all zeros
