@@ -149,6 +149,7 @@ def create_app(
     app.state.token_cache = TokenCache()
     app.state.identify_cache = AnswerCache(settings.identify_cache_size)
     app.state.heavy_identify = asyncio.Semaphore(HEAVY_AT_ONCE)
+    app.state.guess_cache = {}
     app.add_exception_handler(RequestValidationError, _on_validation_error)
     app.add_exception_handler(StarletteHTTPException, _on_http_error)
     for module in ROUTERS:

@@ -5,13 +5,14 @@ from __future__ import annotations
 import asyncio
 
 import numpy as np
-from fastapi import APIRouter, HTTPException, Request, Response, status
+from fastapi import APIRouter, HTTPException, Request, status
+from fastapi.responses import JSONResponse
 
 from annotation_db.queries import NewSelection
 from backend.api import errors
 from backend.api.deps import PlayerIdDep
 from backend.api.routes.tasks import progress
-from backend.api.schemas import ModelGuess, SelectionCreate, SelectionOut
+from backend.api.schemas import SelectionCreate, SelectionOut
 from backend.services.agreement import jaccard
 from backend.services.bootstrap import Services
 from backend.services.catalog import TaskInfo
@@ -19,16 +20,27 @@ from backend.services.catalog import TaskInfo
 router = APIRouter(prefix="/api", tags=["selections"])
 
 
-def _model_guess(services: Services, task: TaskInfo) -> ModelGuess | None:
+GuessCache = dict[tuple[str, int], dict[str, object]]
+
+
+def _model_guess(services: Services, task: TaskInfo, cache: GuessCache) -> dict[str, object] | None:
+    """The serving model's guess for the task (the shape of ModelGuess), cached per version."""
     served = services.registry.current
     if served is None:
         return None
-    env = services.catalog.environments[task.environment_id].environment
-    p = served.model.predict_proba(env, task.symbols)
-    return ModelGuess(
-        object_id=env.object_ids[int(np.argmax(p))],
-        probabilities={oid: float(v) for oid, v in zip(env.object_ids, p, strict=True)},
-    )
+    key = (served.version, task.id)
+    guess = cache.get(key)
+    if guess is None:
+        env = services.catalog.environments[task.environment_id].environment
+        p = served.model.predict_proba(env, task.symbols)
+        guess = {
+            "object_id": env.object_ids[int(np.argmax(p))],
+            "probabilities": {oid: float(v) for oid, v in zip(env.object_ids, p, strict=True)},
+        }
+        if len(cache) > 100_000:  # old versions' guesses
+            cache.clear()
+        cache[key] = guess
+    return guess
 
 
 def _check_objects(services: Services, task: TaskInfo, selected: list[str]) -> None:
@@ -62,8 +74,8 @@ def _rate_limit(request: Request, player_id: str) -> None:
     responses={200: {"model": SelectionOut, "description": "a repeat of a stored client_id"}},
 )
 async def submit_selection(
-    body: SelectionCreate, request: Request, response: Response, player_id: PlayerIdDep
-) -> SelectionOut:
+    body: SelectionCreate, request: Request, player_id: PlayerIdDep
+) -> JSONResponse:
     """Append the player's answer; a repeated client_id returns the first one (200).
 
     Validation and the model's guess run in memory; the row is stored by the group-commit
@@ -84,15 +96,17 @@ async def submit_selection(
     if stored.duplicate and stored.player_id != player_id:
         raise HTTPException(status.HTTP_409_CONFLICT, errors.CLIENT_ID_CONFLICT)
     if stored.duplicate:
-        response.status_code = status.HTTP_200_OK
         task = services.catalog.tasks[stored.task_id]
     elif body.outcome != "skip":
         services.retrainer.selection_added()
-    return SelectionOut(
-        selection_id=stored.selection_id,
-        duplicate=stored.duplicate,
-        model_guess=_model_guess(services, task),
-        progress=progress(
-            stored.player_done, len(services.catalog.tasks), services.settings.player_goal
-        ),
+    done = progress(stored.player_done, len(services.catalog.tasks), services.settings.player_goal)
+    # Plain JSON on the hot path; the shape is SelectionOut, as documented.
+    return JSONResponse(
+        {
+            "selection_id": stored.selection_id,
+            "duplicate": stored.duplicate,
+            "model_guess": _model_guess(services, task, request.app.state.guess_cache),
+            "progress": {"done": done.done, "goal": done.goal},
+        },
+        status_code=status.HTTP_200_OK if stored.duplicate else status.HTTP_201_CREATED,
     )

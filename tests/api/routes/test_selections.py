@@ -13,6 +13,7 @@ from sqlalchemy import func, select
 from annotation_db.models import Selection
 from annotation_db.training import selection_target
 from backend.api import errors
+from backend.api.schemas import SelectionOut
 from backend.identification.dataset import TARGET_FLOOR
 from backend.services.bootstrap import Services
 
@@ -39,6 +40,7 @@ def test_submit_stores_the_selection_with_the_papers_target(
     response = post(client, player, task_id=task["task_id"], outcome="selected", selected=ids[:2])
     assert response.status_code == 201
     body = response.json()
+    SelectionOut.model_validate(body)  # the documented response model
     assert body["duplicate"] is False
     assert body["progress"] == {"done": 1, "goal": 30}
     guess = body["model_guess"]
