@@ -6,6 +6,8 @@ across is at most 6 cm. ``random_scene(np.random.default_rng(seed), n_blocks)`` 
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from sim.scene import COLORS, WORKSPACE, Block, Scene, Workspace, parse_scene
@@ -115,7 +117,7 @@ def random_scene(
         if _fits(candidate, placed, gap):
             placed.append(candidate)
             if len(placed) == n_blocks:
-                data = {"blocks": [b.to_dict() for b in placed]}
+                data: dict[str, Any] = {"blocks": [b.to_dict() for b in placed]}
                 if name is not None:
                     data["name"] = name
                 return parse_scene(data, workspace)  # validated like any user scene

@@ -232,5 +232,5 @@ def build_scene(
 
 def block_pose(client: int, body: int) -> Pose:
     """The current pose of a body's base in the world frame."""
-    position, orientation = p.getBasePositionAndOrientation(body, physicsClientId=client)
-    return Pose(tuple(position), tuple(orientation))  # type: ignore[arg-type]
+    (x, y, z), (qx, qy, qz, qw) = p.getBasePositionAndOrientation(body, physicsClientId=client)
+    return Pose((x, y, z), (qx, qy, qz, qw))
