@@ -136,6 +136,10 @@ class DemoViewer:
         self.with_robot = with_robot
         self.on_block_click: BlockClickHook | None = None
         self.runs_started = 0
+        #: Seconds from the last submit to each stage drawn (probabilities_s, plan_s, execution_s,
+        #: done_s) and the pipeline's result (``result``), for the status, the bench and tests.
+        self.last_run: dict[str, Any] = {}
+        self._submitted = 0.0
         self.block_nodes: dict[str, viser.BoxHandle] = {}
         self._sent_poses: dict[str, np.ndarray] = {}
         self._sent_joints: np.ndarray | None = None
@@ -357,6 +361,8 @@ class DemoViewer:
             return False
         self._show_error(None)
         self.runs_started += 1
+        self._submitted = time.perf_counter()
+        self.last_run = {}
         self._set_status(f"identifying **{' '.join(symbols)}**")
         self._submit_job(lambda: self._run_description(symbols))
         return True
@@ -424,8 +430,14 @@ class DemoViewer:
         self._set_status("perception: rendering the head camera")
         probabilities = self.identify(model, symbols)
         self.show_probabilities(probabilities)
+        self._mark("probabilities_s")
         best = max(probabilities, key=probabilities.__getitem__)
         self._set_status(f"identified **{best}** (P = {probabilities[best]:.2f})")
+        self._mark("done_s")
+
+    def _mark(self, stage: str) -> None:
+        """Record when ``stage`` was drawn, in seconds since the submit (first time only)."""
+        self.last_run.setdefault(stage, time.perf_counter() - self._submitted)
 
     def _run_pipeline(self, model: IdentificationModel, symbols: tuple[str, ...]) -> None:
         """The robot's whole pipeline in the live world; physics is the pipeline's meanwhile."""
@@ -437,6 +449,8 @@ class DemoViewer:
             result = self.world.session.run(symbols, model, symbols, self._pipeline_callbacks())
         finally:
             self._physics_on.set()
+        self.last_run["result"] = result
+        self._mark("done_s")
         self._set_status(_outcome(result))
 
     def _pipeline_callbacks(self) -> Any:
@@ -448,6 +462,7 @@ class DemoViewer:
 
         def on_identification(probabilities: dict[str, float]) -> None:
             self.show_probabilities(probabilities)
+            self._mark("probabilities_s")
             best = max(probabilities, key=probabilities.__getitem__)
             self._set_status(f"identified **{best}**; planning the grasp (KOMO)")
 
@@ -458,11 +473,13 @@ class DemoViewer:
             self.clear_plan()
             self.show_grasp(plan.candidate.position, plan.candidate.closing)
             self.show_path(gripper_path(plan, session.robot_configuration()))
+            self._mark("plan_s")
             self._set_status(f"executing with the {plan.side} arm")
             nonlocal started
             started = time.perf_counter()
 
         def on_frame(sim_time: float) -> None:
+            self._mark("execution_s")
             ahead = sim_time - (time.perf_counter() - started)
             if ahead > 0:  # faster than real time: wait, so people see the motion
                 time.sleep(ahead)
