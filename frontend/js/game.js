@@ -215,7 +215,7 @@ function setBusy(busy) {
 
 /** Show the view (part of the image) in the stage: the image is scaled and shifted inside it. */
 function showView(stage, view, task) {
-  stage.style.setProperty("--aspect", String(view.width / view.height));
+  $("play-area").style.setProperty("--aspect", String(view.width / view.height));
   stage.dataset.view = [view.x, view.y, view.width, view.height].map((v) => v.toFixed(2)).join(",");
   const image = $("scene-image");
   image.style.width = `${(100 * task.image_width) / view.width}%`;

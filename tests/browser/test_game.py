@@ -234,6 +234,7 @@ def test_phone_width_touch(browser: Any, live_server: Any, screenshot_dir: Path)
         assert width <= 390, f"the page is {width} px wide at a 390 px viewport"
         box = page.locator("#stage").bounding_box()
         assert box["x"] >= 0 and box["x"] + box["width"] <= 390
+        assert box["width"] >= 340, f"the image is only {box['width']} px wide on a phone"
         page.screenshot(path=str(screenshot_dir / "game-phone-selected.png"))
         _, next_task = submit_and_next(page, lambda: page.tap("#submit"))
         page.wait_for_selector("#feedback:not([hidden])")
@@ -241,6 +242,8 @@ def test_phone_width_touch(browser: Any, live_server: Any, screenshot_dir: Path)
         assert next_task["task_id"] != task["task_id"]
 
         page.set_viewport_size({"width": 844, "height": 390})  # the phone held sideways
+        stage = page.locator("#stage").bounding_box()
+        assert stage["width"] >= 300, f"the image is only {stage['width']} px wide sideways"
         for control in ("#stage", "#submit", "#skip"):
             box = page.locator(control).bounding_box()
             assert box["y"] + box["height"] <= 390, f"{control} is below the fold sideways"
