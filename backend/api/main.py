@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import sys
 from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 from typing import Any
@@ -41,6 +42,7 @@ log = logging.getLogger(__name__)
 #: How often each process checks the store for a model version another process activated.
 MODEL_POLL_SECONDS = 5.0
 PLAYERS_PER_MINUTE_PER_CLIENT = 30
+GIL_SWITCH_SECONDS = 0.0005
 ROUTERS = (health, lexicon, players, tasks, selections, environments, identify, admin, pages)
 
 
@@ -125,6 +127,10 @@ def create_app(
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        # The selection writer thread needs the GIL for a moment between its database calls;
+        # with the default 5 ms switch interval a busy event loop makes it wait that long each
+        # time, which caps submits at a few hundred per second.
+        sys.setswitchinterval(GIL_SWITCH_SECONDS)
         app.state.services = services or await run_in_threadpool(start_services, settings)
         poller = asyncio.create_task(_poll_active_model(app.state.services))
         if on_ready is not None:
