@@ -2,7 +2,7 @@
 import { ApiError, requestWithRetry } from "./api.js";
 import { setText, showOnly } from "./dom.js";
 import { clientToImage, hitTest, viewBox } from "./geometry.js";
-import { drawOutlines, fitCanvas } from "./outlines.js";
+import { PIXEL_CENTRE, drawOutlines, fitCanvas } from "./outlines.js";
 import { uuid4 } from "./uuid.js";
 
 const SECTIONS = ["start", "play-area", "done"];
@@ -254,7 +254,7 @@ function objectAt(event) {
   if (!rect.width || !rect.height) return null;
   const [x, y] = clientToImage(event.clientX, event.clientY, rect, state.view);
   const tolerance = ((TOLERANCE_PX[event.pointerType] ?? 3) * state.view.width) / rect.width;
-  return hitTest(task.objects, x, y, tolerance);
+  return hitTest(task.objects, x - PIXEL_CENTRE, y - PIXEL_CENTRE, tolerance);
 }
 
 /** Select an object, or deselect it if it is selected. */

@@ -8,6 +8,9 @@ export const STYLES = {
   guess: { stroke: "#22d3ee", shadow: "rgba(0, 0, 0, 0.8)", width: 3, fill: null, dash: [6, 4] },
 };
 
+/** Where, inside an image pixel, an outline vertex lies: its centre. */
+export const PIXEL_CENTRE = 0.5;
+
 /** Size the canvas backing store to its displayed size times the device pixel ratio; returns the CSS size. */
 export function fitCanvas(canvas, cssWidth, cssHeight) {
   const ratio = window.devicePixelRatio || 1;
@@ -57,6 +60,8 @@ export function drawOutlines(canvas, objects, view, styleOf, background = null, 
   const scaleY = canvas.height / view.height;
   context.setTransform(scaleX, 0, 0, scaleY, -view.x * scaleX, -view.y * scaleY);
   if (background && imageSize) context.drawImage(background, 0, 0, imageSize.width, imageSize.height);
+  // outline vertices are boundary pixels (OpenCV contours): pixel (i, j) is centred at (i + ½, j + ½)
+  context.translate(PIXEL_CENTRE, PIXEL_CENTRE);
   const cssPerImagePixel = canvas.width / (window.devicePixelRatio || 1) / view.width;
   const order = { idle: 0, hover: 1, selected: 2, guess: 3 }; // the dashed guess on top
   const styled = objects
