@@ -130,6 +130,7 @@ def create_app(
         # The selection writer thread needs the GIL for a moment between its database calls;
         # with the default 5 ms switch interval a busy event loop makes it wait that long each
         # time, which caps submits at a few hundred per second.
+        previous_switch = sys.getswitchinterval()
         sys.setswitchinterval(GIL_SWITCH_SECONDS)
         app.state.services = services or await run_in_threadpool(start_services, settings)
         poller = asyncio.create_task(_poll_active_model(app.state.services))
@@ -143,6 +144,7 @@ def create_app(
                 await poller
             if services is None:
                 app.state.services.close()
+            sys.setswitchinterval(previous_switch)
 
     app = FastAPI(
         title="Deixis",
