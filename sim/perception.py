@@ -35,7 +35,7 @@ class ExtractionParams:
     region_margin: float = 0.01  # object points lie this far inside the table top's outline
     neighbour_distance: float = 0.008  # neighbouring pixels closer than this in 3D are connected
     min_cluster_pixels: int = 12  # smaller, isolated clusters are noise
-    fragment_pixels: int = 40  # smaller clusters touching a larger one are its fragments
+    fragment_pixels: int = 40  # only clusters this large take in fragments
     attach_distance: float = 0.03  # a fragment joins an object it touches this close
     footprint_margin: float = 0.005  # a component on another's footprint (this wider) is part of it
     extrude_to_table: bool = True  # add each cluster's footprint on the plane to its hull
@@ -262,11 +262,10 @@ def _cluster_labels(
     """Cluster label of every pixel (-1: noise): components of pixels whose points are close.
 
     Pixels on a face seen at a grazing angle are far apart in 3D and can form fragments of their
-    own. A component joins one it touches within ``attach_distance`` when it has fewer than
-    ``fragment_pixels`` pixels, is a thin strip in the image, or stands on the other's footprint
-    (the sides of a block seen edge-on: another block is at least 1 cm away, never on it).
-    Unattached, a small solid component is an object if it has ``min_cluster_pixels`` pixels (a
-    1 cm cube far away has about 20), and a strip is noise.
+    own. A component that touches a larger one within ``attach_distance`` and stands on its
+    footprint joins it: the sides of a block seen edge-on do, another block never does (blocks
+    are at least 1 cm apart). Left alone, a component is an object if it has
+    ``min_cluster_pixels`` pixels (a 1 cm cube far away has about 20) and is not a thin strip.
     """
     src, dst, dist2 = _neighbour_edges(shape, us, vs, points)
     close = dist2 < params.neighbour_distance**2
@@ -319,7 +318,7 @@ def _attach_fragments(
         frag, hst = int(fragment[k]), _root(adopt, int(host[k]))
         if hst < 0 or hst == frag or small[hst] or adopt[frag] not in (frag, -1):
             continue
-        if small[frag] or _on_footprint(flat[labels == frag], flat[labels == hst], params):
+        if _on_footprint(flat[labels == frag], flat[labels == hst], params):
             adopt[frag] = hst
             changed = True
     return changed

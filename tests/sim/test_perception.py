@@ -170,3 +170,26 @@ def test_the_smallest_blocks_are_found_even_far_away(pb_client: int) -> None:
     matching = match_objects(frame, objects, bodies)
     assert matching.missed == [] and len(objects) == 3
     assert min(matching.iou.values()) >= 0.75
+
+
+def test_a_small_block_peeking_out_behind_another_is_not_merged(pb_client: int) -> None:
+    """A 1 cm cube 2 cm behind a low block shows only its top; it stays an object of its own."""
+    scene = parse_scene(
+        {
+            "blocks": [
+                {"id": "big", "color": "red", "size": [0.05, 0.05, 0.03], "position": [0, 0]},
+                {
+                    "id": "tiny",
+                    "color": "white",
+                    "size": [0.01, 0.01, 0.01],
+                    "position": [0.0, 0.05],
+                },
+            ]
+        }
+    )
+    bodies = build_scene(pb_client, scene)
+    frame = render(pb_client)
+    objects = extract_objects(frame)
+    matching = match_objects(frame, objects, bodies)
+    assert matching.merged == {}
+    assert matching.missed == [] and len(objects) == 2
