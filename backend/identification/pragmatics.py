@@ -1,0 +1,228 @@
+"""Rational Speech Acts on top of the trained model (Frank & Goodman 2012).
+
+L0(o | D) is the trained (literal) model. Over a candidate set of descriptions (every set of up
+to 3 lexicon symbols, plus the description asked about when it is not among them):
+
+    S1(D | o) = exp(alpha (log L0(o | D) - cost |D|)) / Z(o),
+    Z(o)      = sum_{D'} exp(alpha (log L0(o | D') - cost |D'|))
+    L1(o | D) = S1(D | o) P(o) / sum_{o'} S1(D | o') P(o'),   P uniform.
+
+The speaker generates by ranking S1(D | target); the pragmatic listener reads a description by
+L1. :func:`cross_validate_listeners` scores both listeners on the same held-out folds as
+``evaluation.cross_validate``.
+"""
+
+from __future__ import annotations
+
+import collections
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from scipy.special import logsumexp, xlogy
+
+from backend.identification.dataset import Dataset, target_distribution
+from backend.identification.describe import (
+    DEFAULT_MAX_SYMBOLS,
+    DEFAULT_THRESHOLD,
+    Candidates,
+    GeneratedDescription,
+    candidate_log_proba,
+    candidate_set,
+    singles_out,
+    target_index,
+)
+from backend.identification.environment import Environment
+from backend.identification.evaluation import PROTOCOLS, _fold_assignment
+from backend.identification.model import IdentificationModel
+
+DEFAULT_ALPHA = 1.0
+DEFAULT_COST = 0.1
+
+
+def _check_rsa(alpha: float, cost: float) -> None:
+    if not (np.isfinite(alpha) and alpha > 0):
+        raise ValueError(f"alpha must be a finite number > 0, got {alpha!r}")
+    if not (np.isfinite(cost) and cost >= 0):
+        raise ValueError(f"cost must be a finite number >= 0, got {cost!r}")
+
+
+def speaker_log_proba(
+    log_l0: np.ndarray,
+    lengths: np.ndarray,
+    alpha: float = DEFAULT_ALPHA,
+    cost: float = DEFAULT_COST,
+) -> np.ndarray:
+    """log S1(D | o), (n_objects, n_candidates), each row normalised over the candidates."""
+    _check_rsa(alpha, cost)
+    utility = alpha * (log_l0 - cost * lengths[None, :])
+    return utility - logsumexp(utility, axis=1, keepdims=True)
+
+
+def pragmatic_log_proba(log_s1: np.ndarray) -> np.ndarray:
+    """log L1(o | D) with a uniform prior, (n_objects, n_candidates), normalised over objects."""
+    return log_s1 - logsumexp(log_s1, axis=0, keepdims=True)
+
+
+def rsa_describe(
+    model: IdentificationModel,
+    environment: Environment,
+    target: str,
+    max_symbols: int = DEFAULT_MAX_SYMBOLS,
+    top_k: int = 5,
+    alpha: float = DEFAULT_ALPHA,
+    cost: float = DEFAULT_COST,
+    threshold: float = DEFAULT_THRESHOLD,
+) -> list[GeneratedDescription]:
+    """The RSA speaker's ``top_k`` descriptions of ``target`` by S1(D | target), best first.
+
+    ``probability`` is the literal listener's P(target | D), as for the exact generator.
+    """
+    t = target_index(environment, target)
+    candidates = candidate_set(model.lexicon_.symbols, max_symbols)
+    log_l0 = candidate_log_proba(model, environment, candidates)
+    log_s1 = speaker_log_proba(log_l0, candidates.lengths, alpha, cost)
+    order = np.argsort(-log_s1[t], kind="stable")[:top_k]
+    single = singles_out(log_l0, t, threshold)
+    return [
+        GeneratedDescription(
+            candidates.symbols_of(int(i)), float(np.exp(log_l0[t, i])), bool(single[i])
+        )
+        for i in order
+    ]
+
+
+def _membership_of(candidates: Candidates, symbols: Sequence[str]) -> np.ndarray:
+    column = {s: i for i, s in enumerate(candidates.symbols)}
+    row = np.zeros(len(candidates.symbols))
+    row[[column[s] for s in symbols]] = 1.0
+    return row
+
+
+def pragmatic_proba(
+    model: IdentificationModel,
+    environment: Environment,
+    description: str | Sequence[str],
+    alpha: float = DEFAULT_ALPHA,
+    cost: float = DEFAULT_COST,
+    max_symbols: int = DEFAULT_MAX_SYMBOLS,
+) -> np.ndarray:
+    """L1(o | D) for every object, in the environment's order (sums to 1)."""
+    return pragmatic_proba_many(model, environment, [description], alpha, cost, max_symbols)[0]
+
+
+def pragmatic_proba_many(
+    model: IdentificationModel,
+    environment: Environment,
+    descriptions: Sequence[str | Sequence[str]],
+    alpha: float = DEFAULT_ALPHA,
+    cost: float = DEFAULT_COST,
+    max_symbols: int = DEFAULT_MAX_SYMBOLS,
+) -> np.ndarray:
+    """L1(o | D) for several descriptions of one environment, shape (n_descriptions, n_objects).
+
+    Each description outside the candidate set joins the speaker's alternatives for its own
+    reading only (it never changes another description's normaliser).
+    """
+    _check_rsa(alpha, cost)
+    parsed = [model.lexicon_.parse(d) for d in descriptions]
+    candidates = candidate_set(model.lexicon_.symbols, max_symbols)
+    log_l0 = candidate_log_proba(model, environment, candidates)
+    utility = alpha * (log_l0 - cost * candidates.lengths[None, :])
+    log_z = logsumexp(utility, axis=1)  # (n_objects,)
+    asked = np.array([_membership_of(candidates, d) for d in parsed])  # (n_desc, n_symbols)
+    scores = model.explain(environment, candidates.symbols)
+    per_symbol = np.column_stack([scores[s] for s in candidates.symbols])
+    asked_scores = per_symbol @ asked.T  # (n_objects, n_desc)
+    asked_log_l0 = asked_scores - logsumexp(asked_scores, axis=0, keepdims=True)
+    asked_utility = alpha * (asked_log_l0 - cost * asked.sum(axis=1)[None, :])
+    outside = asked.sum(axis=1) > max_symbols
+    log_z_each = np.where(
+        outside[None, :], np.logaddexp(log_z[:, None], asked_utility), log_z[:, None]
+    )
+    log_s1 = asked_utility - log_z_each
+    return np.exp(pragmatic_log_proba(log_s1)).T
+
+
+# ----------------------------------------------------------------------------- cross-validation
+
+
+def _listener_scores(
+    model: IdentificationModel,
+    dataset: Dataset,
+    env_names: Sequence[str],
+    alpha: float,
+    cost: float,
+    floor: float,
+) -> dict[str, np.ndarray]:
+    """Summed t_lklh, KL, top-1 of both listeners over the identifications in ``env_names``."""
+    sums = {f"{k}_{m}": 0.0 for k in ("literal", "pragmatic") for m in ("t_lklh", "kl", "top1")}
+    n = 0
+    wanted = set(env_names)
+    answers = collections.Counter(
+        (i.environment, model.lexicon_.parse(i.description), frozenset(i.selected))
+        for i in dataset.identifications
+        if i.environment in wanted
+    )
+    by_env: dict[str, list[tuple[tuple[str, ...], frozenset[str], int]]] = {}
+    for (env_name, desc, selected), count in answers.items():
+        by_env.setdefault(env_name, []).append((desc, selected, count))
+    for env_name, items in by_env.items():
+        env = dataset.environments[env_name]
+        descs = [d for d, _, _ in items]
+        literal = np.array([model.predict_proba(env, d) for d in descs])
+        pragmatic = pragmatic_proba_many(model, env, descs, alpha, cost)
+        for k, (_, selected, count) in enumerate(items):
+            p = target_distribution(env.object_ids, selected, floor)
+            chosen = np.fromiter((o in selected for o in env.object_ids), dtype=bool)
+            for name, q in (("literal", literal[k]), ("pragmatic", pragmatic[k])):
+                q = np.clip(q, 1e-300, None)
+                sums[f"{name}_t_lklh"] += count * q[chosen].sum()
+                sums[f"{name}_kl"] += count * float(np.sum(xlogy(p, p) - p * np.log(q)))
+                sums[f"{name}_top1"] += count * float(chosen[int(np.argmax(q))])
+            n += count
+    return {"n": np.array(n), **{k: np.array(v) for k, v in sums.items()}}
+
+
+def cross_validate_listeners(
+    dataset: Dataset,
+    protocol: str = "environment",
+    model: IdentificationModel | None = None,
+    alpha: float = DEFAULT_ALPHA,
+    cost: float = DEFAULT_COST,
+) -> dict[str, Any]:
+    """Held-out t_lklh, KL and top-1 of the literal and the pragmatic listener, side by side.
+
+    The folds are ``evaluation.cross_validate``'s (one per environment or per category); each
+    fold's model is trained without the held-out environments.
+    """
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"protocol must be one of {', '.join(PROTOCOLS)}, got {protocol!r}")
+    template = model if model is not None else IdentificationModel()
+    names = tuple(dataset.environments)
+    folds = _fold_assignment(names, [dataset.environments[n].category for n in names], protocol)
+    totals: dict[str, float] = collections.defaultdict(float)
+    for fold in np.unique(folds[folds >= 0]):
+        test = [n for n, f in zip(names, folds, strict=True) if f == fold]
+        train = [n for n in names if n not in test]
+        train_set = dataset.subset(train)
+        if len(train_set) == 0:
+            continue
+        fitted = IdentificationModel(lexicon=template.lexicon, **template.get_params())
+        fitted.fit(train_set)
+        scores = _listener_scores(
+            fitted, dataset, test, alpha, cost, template.target_floor
+        )
+        for key, value in scores.items():
+            totals[key] += float(value)
+    n = totals["n"]
+    if n == 0:
+        raise ValueError(f"leave-one-{protocol}-out found no held-out identifications")
+    return {
+        "protocol": protocol,
+        "alpha": alpha,
+        "cost": cost,
+        "n_identifications": int(n),
+        "literal": {m: totals[f"literal_{m}"] / n for m in ("t_lklh", "kl", "top1")},
+        "pragmatic": {m: totals[f"pragmatic_{m}"] / n for m in ("t_lklh", "kl", "top1")},
+    }
