@@ -29,7 +29,7 @@ LIFT_HEIGHT = 0.10
 MAX_EQ = 0.03
 MAX_INEQ = 0.03
 #: Plan no more than this many candidates per arm before giving up on it.
-MAX_TRIES_PER_ARM = 4
+MAX_TRIES_PER_ARM = 6
 #: Points checked for collisions between two slices, and the penetration [m] tolerated there.
 SWEEP_SUBSTEPS = 4
 SWEEP_TOLERANCE = 0.004
@@ -123,11 +123,11 @@ def arms_by_reach(target: np.ndarray) -> list[str]:
     return sorted(pr2.SIDES, key=misfit)
 
 
-def _add_box(config, name: str, centre, size, yaw: float, contact: int) -> None:
+def _add_box(config, name: str, centre, size, yaw: float, contact: int, parent: str = "") -> None:
     import robotic as ry
 
     half = yaw / 2
-    frame = config.addFrame(name).setShape(ry.ST.ssBox, [*size, 0.002])
+    frame = config.addFrame(name, parent).setShape(ry.ST.ssBox, [*size, 0.002])
     frame.setPosition(list(map(float, centre))).setQuaternion(
         [math.cos(half), 0.0, 0.0, math.sin(half)]
     )
@@ -151,10 +151,13 @@ def build_world(
 ):
     """The rai configuration for planning: PR2, table, target (not collidable) and obstacles."""
     config = pr2.rai_config(configuration)
-    _add_box(config, "table", (0.0, 0.0, -TABLE_SIZE[2] / 2), TABLE_SIZE, 0.0, 1)
+    # one rigid group: its members (table, obstacles) never count as colliding with each other,
+    # even where neighbours' inflated boxes overlap
+    config.addFrame("static")
+    _add_box(config, "table", (0.0, 0.0, -TABLE_SIZE[2] / 2), TABLE_SIZE, 0.0, 1, "static")
     for i, shape in enumerate(obstacles):
         centre, size, yaw = _standing_box(shape, OBSTACLE_MARGIN)
-        _add_box(config, f"obstacle{i}", centre, size, yaw, 1)
+        _add_box(config, f"obstacle{i}", centre, size, yaw, 1, "static")
     centre, size, yaw = _standing_box(target, 0.0)
     _add_box(config, "target", centre, size, yaw, 0)
     import robotic as ry
