@@ -210,9 +210,7 @@ def cross_validate_listeners(
             continue
         fitted = IdentificationModel(lexicon=template.lexicon, **template.get_params())
         fitted.fit(train_set)
-        scores = _listener_scores(
-            fitted, dataset, test, alpha, cost, template.target_floor
-        )
+        scores = _listener_scores(fitted, dataset, test, alpha, cost, template.target_floor)
         for key, value in scores.items():
             totals[key] += float(value)
     n = totals["n"]
