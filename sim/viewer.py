@@ -145,6 +145,7 @@ class DemoViewer:
         self._sent_joints: np.ndarray | None = None
         self._overlay: list[Any] = []
         self._busy = threading.Lock()
+        self._frame_lock = threading.Lock()
         self._stop = threading.Event()
         self._physics_on = threading.Event()
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="deixis-viewer-worker")
@@ -223,6 +224,10 @@ class DemoViewer:
 
     def render_frame(self) -> None:
         """Read every pose from pybullet and push the changed ones in one atomic batch."""
+        with self._frame_lock:
+            self._render_locked()
+
+    def _render_locked(self) -> None:
         with self.world.lock:
             poses = self._read_block_poses()
             joints = self._read_joint_angles()
@@ -275,7 +280,10 @@ class DemoViewer:
     def _render_loop(self) -> None:
         period = 1.0 / FRAME_RATE
         while not self._stop.wait(period):
-            self.render_frame()
+            try:
+                self.render_frame()
+            except Exception:  # a bad frame must not end the live view; the next one may work
+                traceback.print_exc()
 
     # ------------------------------------------------------------------------------ GUI
 
@@ -405,14 +413,15 @@ class DemoViewer:
         """Build a new pybullet world for ``scene`` and swap it in with fresh nodes."""
         new_world = build_world(scene, with_robot=self.with_robot)
         old = self.world
-        with old.lock:
-            self.world = new_world
-        old.close()
         self.clear_overlay()
-        with self.server.atomic():
-            self._remove_block_nodes()
-            self._add_block_nodes()
-        self._sent_joints = None
+        with self._frame_lock:  # the render thread never sees half a swap
+            with old.lock:
+                self.world = new_world
+            with self.server.atomic():
+                self._remove_block_nodes()
+                self._add_block_nodes()
+            self._sent_joints = None
+        old.close()
         self.render_frame()
         self.scene_name.content = self._scene_caption()
         self._set_status("idle")

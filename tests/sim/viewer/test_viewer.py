@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 
 import numpy as np
@@ -186,3 +187,20 @@ def test_gripper_path_follows_the_tool_point_of_pybullet() -> None:
             np.testing.assert_allclose(point, robot.tool_pose(side)[0], atol=1e-5)
     finally:
         p.disconnect(physicsClientId=client)
+
+
+def test_scene_changes_while_the_threads_run(server: viser.ViserServer) -> None:
+    view = DemoViewer(server, SCENE, with_robot=False, start_threads=True)
+    try:
+        for seed in range(5):
+            scene = random_scene(np.random.default_rng(seed), 3 + seed)
+            assert view.request_scene(lambda scene=scene: scene)
+            assert view.wait_idle(timeout=60)
+            time.sleep(0.1)  # a few rendered frames on the new world
+            assert sorted(view.block_nodes) == sorted(scene.block_ids)
+        assert all(thread.is_alive() for thread in view._threads)
+        for block_id, node in view.block_nodes.items():
+            pose = block_pose(view.world.client, view.world.bodies[block_id])
+            np.testing.assert_allclose(node.position, pose.position, atol=1e-3)
+    finally:
+        view.close()
