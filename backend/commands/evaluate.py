@@ -8,8 +8,10 @@ import sys
 
 from backend.cli import CommandError
 from backend.commands.train import add_model_options, load_dataset, model_from_args
+from backend.identification.dataset import Dataset
 from backend.identification.evaluation import format_table, table_one
 from backend.identification.lexicon import DescriptionError
+from backend.identification.model import IdentificationModel
 
 NAME = "evaluate"
 HELP = "cross-validate the model (paper Table I: t_lklh, KL, top-1 per environment and category)"
@@ -27,6 +29,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--json", action="store_true", help="print the results as JSON instead of the table"
     )
+    parser.add_argument(
+        "--describe",
+        action="store_true",
+        help="evaluate description generation (exact, RSA, Incremental Algorithm) with the "
+        "simulated crowd and held-out identifications, and the literal against the pragmatic "
+        "listener, instead of Table I",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -34,6 +43,8 @@ def run(args: argparse.Namespace) -> int:
     model = model_from_args(args)
     dataset = load_dataset(args.data)
     protocols = ("environment", "category") if args.protocol == "both" else (args.protocol,)
+    if args.describe:
+        return _run_describe(args, model, dataset, protocols)
     try:
         table = table_one(dataset, model, protocols, progress=sys.stderr.isatty())
     except (DescriptionError, ValueError) as exc:
@@ -43,4 +54,35 @@ def run(args: argparse.Namespace) -> int:
         print()
     else:
         print(format_table(table))
+    return 0
+
+
+def _run_describe(
+    args: argparse.Namespace,
+    model: IdentificationModel,
+    dataset: Dataset,
+    protocols: tuple[str, ...],
+) -> int:
+    """Print the description-generation and listener tables (or JSON)."""
+    from backend.identification.describe_evaluation import (
+        evaluate_descriptions,
+        format_describe_table,
+    )
+    from sim.crowd import paper_scenes
+
+    scenes = {n: s for n, s in paper_scenes().items() if n in dataset.environments}
+    try:
+        result = evaluate_descriptions(dataset, scenes, model, protocols)
+    except (DescriptionError, ValueError) as exc:
+        raise CommandError(f"{args.data}: {exc}") from None
+    if args.json:
+        json.dump(result, sys.stdout, indent=1)
+        print()
+    else:
+        print(format_describe_table(result))
+        if len(scenes) < len(dataset.environments):
+            print(
+                f"(simulated listener: {len(scenes)} of {len(dataset.environments)} "
+                "environments have a paper scene of the same name)"
+            )
     return 0
