@@ -293,6 +293,7 @@ class DemoViewer:
             self.description = gui.add_text(
                 "Description", "", hint="lexicon symbols separated by spaces, e.g. 'tall red'"
             )
+            self.lexicon_hint = gui.add_markdown(_lexicon_line(self.lexicon))
             self.go_button = gui.add_button("Go", hint="identify the block and grasp it")
             self.error = gui.add_markdown("", visible=False)
             self.status = gui.add_markdown("**Status:** idle")
@@ -307,7 +308,7 @@ class DemoViewer:
         with gui.add_folder("Scene"):
             self._build_scene_gui()
         with gui.add_folder("Lexicon", expand_by_default=False):
-            gui.add_markdown(_lexicon_markdown(self.lexicon))
+            gui.add_markdown(_lexicon_markdown(self.lexicon))  # the words by feature group
         with gui.add_folder("Block"):
             self.block_info = gui.add_markdown("Click a block to see it here.")
 
@@ -660,11 +661,22 @@ def _probability_table(ids: list[str], values: np.ndarray) -> str:
     return "| block | P |\n|---|---|\n" + rows
 
 
-def _lexicon_markdown(lexicon: Lexicon) -> str:
+def _lexicon_groups(lexicon: Lexicon) -> dict[str, list[str]]:
     groups: dict[str, list[str]] = {}
     for symbol in lexicon.symbols:
         groups.setdefault(lexicon.group(symbol), []).append(symbol)
+    return groups
+
+
+def _lexicon_markdown(lexicon: Lexicon) -> str:
+    groups = _lexicon_groups(lexicon)
     return "\n".join(f"- *{group}*: {', '.join(symbols)}" for group, symbols in groups.items())
+
+
+def _lexicon_line(lexicon: Lexicon) -> str:
+    """The words a description may use, one feature group after the other, e.g. under the box."""
+    groups = _lexicon_groups(lexicon).values()
+    return "Words: " + " · ".join(" ".join(symbols) for symbols in groups)
 
 
 def _paper_scene(name: str) -> Scene:

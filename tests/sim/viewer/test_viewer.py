@@ -95,6 +95,11 @@ def test_the_robot_is_drawn_with_its_pybullet_joint_angles(robot_viewer: DemoVie
     np.testing.assert_allclose(viewer._sent_joints, angles, atol=0.2)
 
 
+def test_the_lexicon_is_shown_under_the_description_box(viewer: DemoViewer) -> None:
+    shown = viewer.lexicon_hint.content.removeprefix("Words: ").replace("·", " ").split()
+    assert sorted(shown) == sorted(viewer.lexicon.symbols)
+
+
 def test_unknown_word_sets_an_error_and_starts_nothing(viewer: DemoViewer) -> None:
     status = viewer.status.content
     assert viewer.submit("tall purple") is False
