@@ -47,9 +47,9 @@ class Services:
         self.catalog = Catalog.load(self.factory)
 
     def close(self) -> None:
-        """Let running jobs finish briefly and release database connections."""
+        """Store queued submits, let a running retrain finish, release the connections."""
         self.writer.close()
-        self.retrainer.wait_idle(timeout=5.0)
+        self.retrainer.stop()
         self.engine.dispose()
 
 

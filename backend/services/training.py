@@ -128,6 +128,7 @@ class Retrainer:
         self._auto_every = auto_every
         self._poll_seconds = poll_seconds
         self._wake = threading.Event()
+        self._stopping = threading.Event()
         self._lock = threading.Lock()
         self._worker: threading.Thread | None = None
         self._new_selections = 0
@@ -186,11 +187,22 @@ class Retrainer:
         return False
 
     def start(self) -> None:
-        """Start the worker thread (idempotent)."""
+        """Start the worker thread (idempotent; not after :meth:`stop`)."""
         with self._lock:
+            if self._stopping.is_set():
+                return
             if self._worker is None or not self._worker.is_alive():
                 self._worker = threading.Thread(target=self._work, name="retrainer", daemon=True)
                 self._worker.start()
+
+    def stop(self, timeout: float = 30.0) -> None:
+        """Let a running job finish, then stop the worker (queued jobs stay for the next start)."""
+        self._stopping.set()
+        self._wake.set()
+        with self._lock:
+            worker = self._worker
+        if worker is not None and worker is not threading.current_thread():
+            worker.join(timeout)
 
     def _claim(self) -> RetrainJob | None:
         """The oldest queued job, now marked running by this process, if any."""
@@ -210,11 +222,13 @@ class Retrainer:
         return self.job(job_id)
 
     def _work(self) -> None:
-        while True:
+        while not self._stopping.is_set():
             self._wake.wait(self._poll_seconds)
             self._wake.clear()
+            if self._stopping.is_set():
+                return
             try:
-                while (job := self._claim()) is not None:
+                while not self._stopping.is_set() and (job := self._claim()) is not None:
                     self._run(job)
                 self.fail_interrupted_jobs()
             except Exception:  # the database may be briefly unavailable: try again later

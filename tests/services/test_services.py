@@ -76,6 +76,7 @@ def test_auto_retrain_every_n_selections(services: Services) -> None:
     job_id = retrainer.selection_added()
     assert job_id is not None
     assert retrainer.wait_idle(60)
+    retrainer.stop()
     job = retrainer.job(job_id)
     assert job is not None and job.state == "done"
     assert services.registry.version == job.model_version != before
@@ -165,6 +166,7 @@ def test_two_replicas_run_each_queued_job_exactly_once(services: Services) -> No
     other.start()
     jobs = [services.retrainer.submit(include_synthetic=True) for _ in range(4)]
     assert services.retrainer.wait_idle(120)
+    other.stop()
     with services.factory() as session:
         states = session.scalars(select(RetrainJob.state).where(RetrainJob.id.in_(jobs))).all()
         versions_after = session.scalar(select(func.count()).select_from(ModelVersion))
