@@ -1,13 +1,17 @@
-"""Store test fixtures: a migrated, empty SQLite database in a temporary folder."""
+"""Store test fixtures: a migrated, empty database (SQLite; PostgreSQL too when
+``DEIXIS_TEST_POSTGRES`` holds a server URL)."""
 
 from __future__ import annotations
 
+import os
+import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
-from sqlalchemy import Engine
+from sqlalchemy import Engine, create_engine, text
+from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session, sessionmaker
 
 from annotation_db.masks import encode_mask, mask_outline
@@ -16,14 +20,34 @@ from annotation_db.models import EnvironmentRow, Task
 from annotation_db.queries import create_player, get_or_create_description
 from annotation_db.session import make_engine, make_session_factory, transaction
 
+POSTGRES_URL = os.environ.get("DEIXIS_TEST_POSTGRES")
+BACKENDS = ["sqlite", *(["postgresql"] if POSTGRES_URL else [])]
 
-@pytest.fixture
-def engine(tmp_path: Path) -> Iterator[Engine]:
-    """A migrated SQLite database."""
-    engine = make_engine(f"sqlite:///{tmp_path / 'store.db'}")
+
+def _postgres_admin(statement: str) -> None:
+    assert POSTGRES_URL is not None
+    admin = create_engine(POSTGRES_URL, isolation_level="AUTOCOMMIT")
+    with admin.connect() as connection:
+        connection.execute(text(statement))
+    admin.dispose()
+
+
+@pytest.fixture(params=BACKENDS)
+def engine(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Engine]:
+    """A migrated empty database: SQLite always, PostgreSQL too with DEIXIS_TEST_POSTGRES."""
+    if request.param == "sqlite":
+        url = f"sqlite:///{tmp_path / 'store.db'}"
+    else:
+        assert POSTGRES_URL is not None
+        name = f"deixis_store_{uuid.uuid4().hex[:10]}"
+        _postgres_admin(f"CREATE DATABASE {name}")
+        url = make_url(POSTGRES_URL).set(database=name).render_as_string(hide_password=False)
+    engine = make_engine(url)
     upgrade(engine)
     yield engine
     engine.dispose()
+    if request.param != "sqlite":
+        _postgres_admin(f"DROP DATABASE IF EXISTS {name} WITH (FORCE)")
 
 
 @pytest.fixture
