@@ -9,9 +9,11 @@ import time
 import urllib.request
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from backend.cli import main
+from backend.identification.model import IdentificationModel
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -69,3 +71,36 @@ def _get_when_up(url: str, timeout: float) -> str:
             if time.monotonic() > deadline:
                 raise
             time.sleep(0.3)
+
+
+def test_without_model_flag_the_databases_active_model_is_used(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, synthetic_model: IdentificationModel
+) -> None:
+    from annotation_db.migrate import upgrade
+    from annotation_db.models import ModelVersion
+    from annotation_db.session import make_engine, make_session_factory, transaction
+    from backend.commands.viewer import active_model_source
+    from backend.settings import get_settings
+
+    monkeypatch.setenv("DEIXIS_DATA_DIR", str(tmp_path))
+    monkeypatch.delenv("DEIXIS_DATABASE_URL", raising=False)
+    get_settings.cache_clear()
+    try:
+        source = active_model_source()
+        assert source() is None  # no database yet
+        assert not (tmp_path / "deixis.db").exists()
+        engine = make_engine(get_settings().resolved_database_url)
+        upgrade(engine)
+        assert source() is None  # a database, but no model trained
+        with transaction(make_session_factory(engine)) as session:
+            session.add(ModelVersion(
+                version="v1", parameters=synthetic_model.to_dict(), training_hash="0" * 64,
+                training_selection_ids=[], n_identifications=0, include_synthetic=True,
+                metrics={}, active=True,
+            ))
+        model = source()
+        assert model is not None
+        np.testing.assert_allclose(model.coef_, synthetic_model.coef_)
+        engine.dispose()
+    finally:
+        get_settings.cache_clear()
