@@ -78,3 +78,10 @@ def test_openapi_documents_errors_as_the_app_sends_them(client: TestClient) -> N
         "4XX" in op["responses"] for path in schema["paths"].values() for op in path.values()
     )
     assert client.get("/docs").status_code == 200
+
+
+def test_deeply_nested_json_is_a_client_error(client: TestClient) -> None:
+    body = '{"description": "left", "scene": ' + "[" * 100_000 + "]" * 100_000 + "}"
+    response = client.post("/identify", content=body, headers={"content-type": "application/json"})
+    assert 400 <= response.status_code < 500
+    assert isinstance(response.json()["detail"], str)
