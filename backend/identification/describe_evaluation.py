@@ -30,6 +30,7 @@ import numpy as np
 from backend.identification.dataset import Dataset
 from backend.identification.describe import (
     DEFAULT_MAX_SYMBOLS,
+    DEFAULT_THRESHOLD,
     GeneratedDescription,
     describe,
     incremental_describe,
@@ -86,9 +87,10 @@ def _generate(
     max_symbols: int,
     alpha: float,
     cost: float,
+    threshold: float,
 ) -> dict[str, GeneratedDescription]:
     return {
-        "exact": describe(model, env, target, max_symbols, top_k=1)[0],
+        "exact": describe(model, env, target, max_symbols, top_k=1, threshold=threshold)[0],
         "rsa": rsa_describe(model, env, target, max_symbols, top_k=1, alpha=alpha, cost=cost)[0],
         "incremental": incremental_describe(model, env, target, preference),
     }
@@ -103,6 +105,7 @@ def generation_records(
     alpha: float = DEFAULT_ALPHA,
     cost: float = DEFAULT_COST,
     seed: int = LISTENER_SEED,
+    threshold: float = DEFAULT_THRESHOLD,
 ) -> list[dict[str, Any]]:
     """One record per (environment, target, method) with the description and every listener."""
     from sim.crowd import make_crowd, scene_view
@@ -127,7 +130,9 @@ def generation_records(
             env = dataset.environments[env_name]
             view = scene_view(scenes[env_name]) if env_name in scenes else None
             for target in env.object_ids:
-                generated = _generate(fitted, env, target, preference, max_symbols, alpha, cost)
+                generated = _generate(
+                    fitted, env, target, preference, max_symbols, alpha, cost, threshold
+                )
                 for method, g in generated.items():
                     records.append(
                         _record(fitted, env, target, method, g, view, crowd, held_out, seed)
