@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -50,7 +51,9 @@ def _deixis(
     )
 
 
-def test_json_lines_one_per_description(model_file: Path, scene_file: Path, tmp_path: Path) -> None:
+def test_json_lines_one_per_description(
+    model_file: Path, scene_file: Path, tmp_path: Path, test_output_dir: Path
+) -> None:
     image = tmp_path / "out.png"
     result = _deixis(
         "--scene",
@@ -82,6 +85,7 @@ def test_json_lines_one_per_description(model_file: Path, scene_file: Path, tmp_
     assert answers[0]["objects"] != answers[1]["objects"]
     assert image.exists() and (tmp_path / "out-2.png").exists()
     assert image.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    shutil.copy(image, test_output_dir / "identify_green_left.png")  # for a person to look at
 
 
 def test_readable_table(model_file: Path, scene_file: Path) -> None:
