@@ -48,13 +48,12 @@ DEFAULT_PARAMS = ExtractionParams()
 
 @dataclass(frozen=True)
 class TablePlane:
-    """The support plane in camera coordinates: normal . X + offset = 0, normal to the camera."""
+    """The support plane in camera coordinates: normal . X + offset = 0, normal towards camera."""
 
     normal: np.ndarray  # (3,) unit
     offset: float  # distance from the camera centre to the plane
-    outline: (
-        np.ndarray
-    )  # (K, 2) convex outline of the inliers in the plane basis, counter-clockwise
+    # (K, 2) convex outline of the table top's inliers in the plane basis, counter-clockwise
+    outline: np.ndarray
     basis: np.ndarray  # (2, 3) orthonormal in-plane axes
 
     def heights(self, points: np.ndarray) -> np.ndarray:
@@ -78,7 +77,7 @@ class TablePlane:
 class ExtractedObject:
     """One object found in a frame."""
 
-    mask: np.ndarray  # (H, W) bool: convex hull of the projected cluster
+    mask: np.ndarray  # (H, W) bool: convex hull of the projected cluster, minus other objects
     points: np.ndarray  # (N, 3) world-frame points of the cluster's pixels
     features_3d: np.ndarray  # (len(RAW_3D_FEATURES),)
     pixels: np.ndarray = field(repr=False)  # (N, 2) the cluster's pixels as (column, row)
