@@ -59,4 +59,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run through the imported module so `python -m backend.cli` and the `deixis` script share
+    # one CommandError class (under -m this file is also loaded as __main__).
+    from backend.cli import main as _main
+
+    sys.exit(_main())
