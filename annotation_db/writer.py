@@ -107,55 +107,53 @@ class SelectionWriter:
 
     def _store_batch(self, batch: list[NewSelection]) -> list[Stored]:
         with writer_turn(self._factory), self._factory() as session, session.begin():
-            client_ids = list({n.client_id for n in batch})
-            existing = {
-                row.client_id: row
-                for row in session.execute(
-                    select(
-                        Selection.id, Selection.client_id, Selection.player_id, Selection.task_id
-                    ).where(Selection.client_id.in_(client_ids))
-                )
-            }
+            owners = _existing_rows(session, {n.client_id for n in batch})
             fresh: dict[str, NewSelection] = {}
             for new in batch:
-                if new.client_id not in existing:
+                if new.client_id not in owners:
                     fresh.setdefault(new.client_id, new)
-            ids: dict[str, int] = {}
             if fresh:
                 rows = session.execute(
                     insert(Selection).returning(Selection.id, Selection.client_id),
                     [_values(n) for n in fresh.values()],
                 )
-                ids = {client_id: row_id for row_id, client_id in rows}
-            done = _done_counts(
-                session, {n.player_id for n in batch} | {r.player_id for r in existing.values()}
-            )
-        results = []
-        claimed: set[str] = set()
-        for new in batch:
-            if new.client_id in ids and new.client_id not in claimed:
-                claimed.add(new.client_id)
-                results.append(
-                    Stored(
-                        ids[new.client_id], False, new.player_id, new.task_id, done[new.player_id]
-                    )
+                owners.update(
+                    {
+                        cid: (row_id, fresh[cid].player_id, fresh[cid].task_id)
+                        for row_id, cid in rows
+                    }
                 )
-            elif new.client_id in ids:  # the same client_id twice in one batch
-                results.append(
-                    Stored(
-                        ids[new.client_id],
-                        True,
-                        fresh[new.client_id].player_id,
-                        fresh[new.client_id].task_id,
-                        done[new.player_id],
-                    )
-                )
-            else:
-                old = existing[new.client_id]
-                results.append(
-                    Stored(old.id, True, old.player_id, old.task_id, done[old.player_id])
-                )
-        return results
+            done = _done_counts(session, {player for _, player, _ in owners.values()})
+        return _settle(batch, fresh, owners, done)
+
+
+_Row = tuple[int, str, int]  # selection id, player id, task id
+
+
+def _existing_rows(session: Session, client_ids: set[str]) -> dict[str, _Row]:
+    rows = session.execute(
+        select(Selection.client_id, Selection.id, Selection.player_id, Selection.task_id).where(
+            Selection.client_id.in_(client_ids)
+        )
+    )
+    return {cid: (row_id, player, task) for cid, row_id, player, task in rows}
+
+
+def _settle(
+    batch: list[NewSelection],
+    fresh: dict[str, NewSelection],
+    owners: dict[str, _Row],
+    done: dict[str, int],
+) -> list[Stored]:
+    """One result per submit: the first submit of a newly stored client id is new, others repeat."""
+    results = []
+    answered: set[str] = set()
+    for new in batch:
+        row_id, player, task = owners[new.client_id]
+        is_new = new.client_id in fresh and new.client_id not in answered
+        answered.add(new.client_id)
+        results.append(Stored(row_id, not is_new, player, task, done[player]))
+    return results
 
 
 def _values(new: NewSelection) -> dict[str, object]:

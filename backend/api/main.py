@@ -114,16 +114,13 @@ def _openapi_with_string_errors(app: FastAPI) -> Callable[[], dict[str, Any]]:
     return openapi
 
 
-def create_app(
-    settings: Settings | None = None,
-    services: Services | None = None,
-    on_ready: Callable[[], None] | None = None,
-) -> FastAPI:
-    """The FastAPI app; start-up migrates, seeds on first start and loads the model.
+Lifespan = Callable[[FastAPI], contextlib.AbstractAsyncContextManager[None]]
 
-    ``services`` replaces the start-up (tests); ``on_ready`` runs once the app can serve.
-    """
-    settings = settings or get_settings()
+
+def _lifespan(
+    settings: Settings, services: Services | None, on_ready: Callable[[], None] | None
+) -> Lifespan:
+    """Start-up and shutdown: the services, the model-version poller, the GIL switch interval."""
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -146,18 +143,36 @@ def create_app(
                 app.state.services.close()
             sys.setswitchinterval(previous_switch)
 
-    app = FastAPI(
-        title="Deixis",
-        summary="Identify objects from symbolic descriptions; the annotation game's backend.",
-        version="0.1.0",
-        lifespan=lifespan,
-    )
+    return lifespan
+
+
+def _add_state(app: FastAPI, settings: Settings) -> None:
+    """The in-memory limits and caches of one app."""
     app.state.submit_limiter = RateLimiter(settings.submit_rate_per_minute)
     app.state.player_limiter = RateLimiter(PLAYERS_PER_MINUTE_PER_CLIENT)
     app.state.token_cache = TokenCache()
     app.state.identify_cache = AnswerCache(settings.identify_cache_size)
     app.state.heavy_identify = asyncio.Semaphore(HEAVY_AT_ONCE)
     app.state.guess_cache = {}
+
+
+def create_app(
+    settings: Settings | None = None,
+    services: Services | None = None,
+    on_ready: Callable[[], None] | None = None,
+) -> FastAPI:
+    """The FastAPI app; start-up migrates, seeds on first start and loads the model.
+
+    ``services`` replaces the start-up (tests); ``on_ready`` runs once the app can serve.
+    """
+    settings = settings or get_settings()
+    app = FastAPI(
+        title="Deixis",
+        summary="Identify objects from symbolic descriptions; the annotation game's backend.",
+        version="0.1.0",
+        lifespan=_lifespan(settings, services, on_ready),
+    )
+    _add_state(app, settings)
     app.add_exception_handler(RequestValidationError, _on_validation_error)
     app.add_exception_handler(StarletteHTTPException, _on_http_error)
     for module in ROUTERS:
