@@ -125,6 +125,14 @@ def test_describe_identify_and_screenshot(live_viewer: DemoViewer, test_output_d
             outcome = re.compile(r"grasped|not grasped|grasp failed")
             page.get_by_text(outcome).wait_for(timeout=240_000)
             after = _wait_for_drawing(page, before, test_output_dir / "viewer-demo.png")
+            # A second browser joining now sees the same state: GUI and scene are shared.
+            # (The first page closes first: two pages rendering in software are too slow here.)
+            page.close()
+            second = browser.new_page(viewport=VIEWPORT)
+            second.set_default_timeout(120_000)
+            second.goto(f"http://127.0.0.1:{port}/")
+            second.get_by_text("grasped a and held it", exact=False).wait_for()
+            second.get_by_role("cell", name="0.", exact=False).first.wait_for()
         finally:
             browser.close()
     assert live_viewer.runs_started == 1
