@@ -112,3 +112,14 @@ def test_scene_is_rendered_and_its_block_described(client: TestClient) -> None:
     assert response.status_code == 200, response.text
     best = response.json()["descriptions"][0]
     assert best["singles_out"] and best["probability"] > 0.5
+
+
+def test_without_a_model_it_is_409(tmp_path) -> None:
+    settings = Settings(data_dir=tmp_path / "empty", seed_source="none", admin_token="t" * 24)
+    app = create_app(settings)
+    if not any(getattr(r, "path", None) == "/describe" for r in app.routes):
+        app.include_router(describe_route.router)
+    with TestClient(app) as empty:
+        response = empty.post("/describe", json={"environment_id": "fx1", "target": "a"})
+    assert response.status_code == 409
+    assert response.json()["detail"] == errors.NO_MODEL
