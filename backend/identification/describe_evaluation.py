@@ -165,7 +165,9 @@ def _record(
         "data_accuracy": None,
         "data_n": 0,
     }
-    if view is not None:
+    from sim.descriptions import SYMBOLS as CROWD_SYMBOLS  # the words the crowd reads
+
+    if view is not None and set(generated.symbols) <= set(CROWD_SYMBOLS):
         key = f"{env.name}/{target}/{generated.text}"
         acc, exact = _simulated_listener(view, crowd, generated.symbols, target, key, seed)
         record["simulated_accuracy"], record["simulated_exact"] = acc, exact
