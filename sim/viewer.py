@@ -45,6 +45,7 @@ PLATE_MARGIN = 0.025
 PLATE_HEIGHT = 0.002
 #: The paper-environment dropdown's first entry (nothing chosen; the scene came from elsewhere).
 CHOOSE_PAPER_SCENE = "(choose)"
+NO_BLOCK_CLICKED = "Click a block to see it here."
 #: Colour of the grasp arrows and the planned gripper path (no block or plate has it).
 PLAN_RGB = (0, 200, 255)
 #: The initial camera: front right of the table, looking across it at the robot.
@@ -310,7 +311,7 @@ class DemoViewer:
         with gui.add_folder("Lexicon", expand_by_default=False):
             gui.add_markdown(_lexicon_markdown(self.lexicon))  # the words by feature group
         with gui.add_folder("Block"):
-            self.block_info = gui.add_markdown("Click a block to see it here.")
+            self.block_info = gui.add_markdown(NO_BLOCK_CLICKED)
 
     def _build_scene_gui(self) -> None:
         gui = self.server.gui
@@ -425,6 +426,9 @@ class DemoViewer:
         old.close()
         self.render_frame()
         self.scene_name.content = self._scene_caption()
+        self.block_info.content = NO_BLOCK_CLICKED
+        if self.paper_dropdown.value != scene.name:  # e.g. a random scene after a paper one
+            self.paper_dropdown.value = CHOOSE_PAPER_SCENE  # (the callback ignores this entry)
         self._set_status("idle")
 
     def _run_description(self, symbols: tuple[str, ...]) -> None:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import numpy as np
 import pybullet as p
@@ -159,6 +159,26 @@ def test_a_new_scene_replaces_the_nodes_and_the_world(viewer: DemoViewer) -> Non
     assert sorted(viewer.block_nodes) == sorted(new_scene.block_ids)
     assert viewer.world.client != old_client and viewer.world.scene is new_scene
     assert "4 blocks" in viewer.scene_name.content
+    assert viewer.paper_dropdown.value == "(choose)"
+
+
+def test_choosing_a_paper_environment_loads_it(viewer: DemoViewer) -> None:
+    from sim.scene import paper_scene_paths
+
+    name = paper_scene_paths()[3].stem
+    viewer.paper_dropdown.value = name  # as a browser would; the callback loads it
+    assert _wait_until(lambda: viewer.world.scene.name == name and not viewer.busy)
+    assert sorted(viewer.block_nodes) == sorted(viewer.world.scene.block_ids)
+    assert viewer.paper_dropdown.value == name
+
+
+def _wait_until(condition: Callable[[], bool], timeout: float = 60.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.02)
+    return True
 
 
 def test_clicking_a_block_uses_the_hook(viewer: DemoViewer) -> None:
