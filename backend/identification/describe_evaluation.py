@@ -154,6 +154,7 @@ def _record(
     t = env.object_ids.index(target)
     record: dict[str, Any] = {
         "environment": env.name,
+        "category": env.category,
         "target": target,
         "method": method,
         "description": generated.text,
@@ -204,6 +205,12 @@ def summarise(records: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     return out
 
 
+def summarise_by_category(records: Sequence[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """:func:`summarise` per environment category (environments without one are left out)."""
+    categories = sorted({r["category"] for r in records if r["category"] is not None})
+    return {str(c): summarise([r for r in records if r["category"] == c]) for c in categories}
+
+
 def comparison(summary: Mapping[str, Mapping[str, Any]], method: str = "exact") -> dict[str, Any]:
     """``method`` against the Incremental Algorithm: length and simulated-listener differences."""
     ours, ia = summary.get(method), summary.get("incremental")
@@ -241,6 +248,7 @@ def evaluate_descriptions(
         summary = summarise(records)
         generation[protocol] = {
             "summary": summary,
+            "by_category": summarise_by_category(records),
             "comparison": [comparison(summary, m) for m in ("exact", "rsa")],
             "records": records,
         }
@@ -258,6 +266,18 @@ def evaluate_descriptions(
 
 def _pct(value: float | None) -> str:
     return f"{value * 100:5.1f}%" if value is not None else "    -"
+
+
+def _category_lines(by_category: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """One line per category: each method's mean length and simulated accuracy."""
+    lines = []
+    for category, summary in by_category.items():
+        cells = "  ".join(
+            f"{m} {s['mean_length']:.2f} / {_pct(s['simulated_accuracy']).strip()}"
+            for m, s in summary.items()
+        )
+        lines.append(f"  γ{category} (length / sim acc): {cells}")
+    return lines
 
 
 def format_describe_table(result: Mapping[str, Any]) -> str:
@@ -280,6 +300,7 @@ def format_describe_table(result: Mapping[str, Any]) -> str:
                 f"{_pct(s['literal_probability']):>6} {_pct(s['pragmatic_probability']):>6}  "
                 f"{_pct(s['data_accuracy'])} ({s['data_coverage'] * 100:.0f}%)"
             )
+        lines.extend(_category_lines(block["by_category"]))
         for c in block["comparison"]:
             if not c:
                 continue
