@@ -103,3 +103,8 @@ def test_table_and_cli(dataset, scenes, tmp_path, capsys) -> None:
     assert out["synthetic_identifications"] is True
     summary = out["generation"]["category"]["summary"]
     assert set(summary) == set(METHODS)
+    by_category = out["generation"]["category"]["by_category"]
+    categories = {str(e.category) for e in dataset.environments.values()}
+    assert set(by_category) == categories
+    targets = sum(s["exact"]["targets"] for s in by_category.values())
+    assert targets == summary["exact"]["targets"]
