@@ -14,6 +14,7 @@ from __future__ import annotations
 import hashlib
 import random
 import threading
+import time
 from collections import defaultdict
 
 import numpy as np
@@ -32,10 +33,14 @@ def player_order(player_id: str, task_id: int) -> int:
 
 
 class DisagreementCache:
-    """KL(mean human target || model) per task, recomputed when the model or the data change."""
+    """KL(mean human target || model) per task: recomputed when the model changes, and when new
+    answers arrived at most every ``max_age`` seconds (it reads every human answer)."""
 
-    def __init__(self) -> None:
-        self._key: tuple[str | None, int] | None = None
+    def __init__(self, max_age: float = 30.0) -> None:
+        self._version: str | None = None
+        self._n_human = -1
+        self._computed_at = 0.0
+        self._max_age = max_age
         self._scores: dict[int, float] = {}
         self._lock = threading.Lock()
 
@@ -44,11 +49,14 @@ class DisagreementCache:
     ) -> dict[int, float]:
         """Disagreement per task that has human answers."""
         served = registry.current
-        key = (served.version if served else None, n_human)
+        version = served.version if served else None
         with self._lock:
-            if key != self._key:
+            old = time.monotonic() - self._computed_at > self._max_age
+            stale = n_human != self._n_human and old
+            if version != self._version or stale:
                 self._scores = _disagreements(session, catalog, registry)
-                self._key = key
+                self._version, self._n_human = version, n_human
+                self._computed_at = time.monotonic()
             return self._scores
 
 

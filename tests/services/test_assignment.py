@@ -67,3 +67,22 @@ def test_gold_share_one_serves_gold_tasks(services: Services) -> None:
     assert task is not None and task.is_gold
     plain, _ = _next(services, "gold-player", per_task=10, gold=0.0)
     assert plain is not None
+
+
+def test_disagreement_is_recomputed_on_a_new_model_and_at_most_every_max_age(
+    services: Services,
+) -> None:
+    from backend.services.assignment import DisagreementCache
+    from backend.services.registry import ServedModel
+
+    cache = DisagreementCache(max_age=3600)
+    with services.factory() as session:
+        first = cache.scores(session, services.catalog, services.registry, n_human=0)
+        task_id = sorted(services.catalog.tasks)[0]
+        _human_answers(services, {task_id: ("a",)})
+        assert cache.scores(session, services.catalog, services.registry, n_human=1) is first
+        served = services.registry.current
+        assert served is not None
+        services.registry.swap(ServedModel("another-version", served.model))
+        fresh = cache.scores(session, services.catalog, services.registry, n_human=1)
+    assert fresh is not first and task_id in fresh
