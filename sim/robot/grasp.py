@@ -25,8 +25,8 @@ TALL_RATIO = 1.4
 #: bars, 0-15 for tall blocks); steeper ones are fallbacks.
 CUBE_PITCHES = (60.0, 75.0, 90.0, 45.0)
 TALL_PITCHES = (15.0, 30.0, 45.0, 60.0)
-#: Objects nearer the shoulder than this (horizontally) are grasped from steeply above first:
-#: the folded arm cannot bring the gripper in at a shallow angle.
+#: Objects nearer the shoulder than this (horizontally), tall ones too, are grasped from steeply
+#: above first: the folded arm cannot bring the gripper in at a shallow angle.
 NEAR_REACH = 0.45
 NEAR_PITCHES = (90.0, 75.0, 60.0, 45.0)
 #: The pads reach this far beyond the tool point along the approach, and this far to either
@@ -161,10 +161,10 @@ def grasp_candidates(points: np.ndarray, reach_from: np.ndarray) -> list[GraspCa
         closings.append((perpendicular, shape.length))
         # either way fits: approach along the arm's reach first (closing across it)
         closings.sort(key=lambda c: -abs(float(np.array([-c[0][1], c[0][0]]) @ towards)))
-    if shape.is_tall:
-        pitches = TALL_PITCHES
+    if np.linalg.norm(towards) < NEAR_REACH:
+        pitches = NEAR_PITCHES
     else:
-        pitches = NEAR_PITCHES if np.linalg.norm(towards) < NEAR_REACH else CUBE_PITCHES
+        pitches = TALL_PITCHES if shape.is_tall else CUBE_PITCHES
     out = []
     for pitch in pitches:
         for closing, width in closings:

@@ -72,10 +72,13 @@ def test_candidates_close_along_d_and_approach_from_the_arm(box_cloud):
     assert _angle_between_axes(grasp_candidates(points, shoulder)[0].closing, 90.0) < 1.0
 
 
-def test_tall_blocks_are_approached_nearly_horizontally(box_cloud):
-    tall = grasp_candidates(box_cloud((0, 0), (0.03, 0.03, 0.11), 0), np.zeros(3))
-    cube = grasp_candidates(box_cloud((0, 0), (0.04, 0.04, 0.04), 0), np.zeros(3))
+def test_tall_blocks_are_approached_nearly_horizontally_unless_near(box_cloud):
+    shoulder = np.array([0.19, -0.55, 0.3])
+    tall = grasp_candidates(box_cloud((0.1, 0.1), (0.03, 0.03, 0.11), 0), shoulder)
+    cube = grasp_candidates(box_cloud((0.1, 0.1), (0.04, 0.04, 0.04), 0), shoulder)
     assert tall[0].pitch_deg <= 15 and cube[0].pitch_deg >= 45
+    near = grasp_candidates(box_cloud((0.1, -0.22), (0.03, 0.03, 0.11), 0), shoulder)
+    assert near[0].pitch_deg == 90
 
 
 def test_objects_too_thick_for_the_gripper_and_bad_clouds_are_refused(box_cloud):
