@@ -110,6 +110,7 @@ def run(quick: bool) -> dict[str, Any]:
     reachable = [r for r in rows if r["planned"] and r["is_block"]]
     solve = [r["solve_s"] for r in rows if r["solve_s"] is not None]
     to_motion = [r["to_motion_s"] for r in rows if r["to_motion_s"] is not None]
+    planning = [r["plan_s"] for r in rows if r["planned"]]
     figures = {
         "scenes": len(rows),
         "identified_a_block": sum(r["is_block"] for r in rows),
@@ -119,6 +120,8 @@ def run(quick: bool) -> dict[str, Any]:
         ),
         "komo_solve_median_s": statistics.median(solve) if solve else float("nan"),
         "komo_solve_p90_s": _quantile(solve, 0.9),
+        "planning_median_s": statistics.median(planning) if planning else float("nan"),
+        "planning_p90_s": _quantile(planning, 0.9),
         "to_first_motion_median_s": statistics.median(to_motion) if to_motion else float("nan"),
         "to_first_motion_p90_s": _quantile(to_motion, 0.9),
         "episodes": rows,
@@ -129,7 +132,9 @@ def run(quick: bool) -> dict[str, Any]:
         f"   grasp success {figures['grasp_success_of_reachable']:.1%} of "
         f"{len(reachable)} reachable targets ({figures['planned']}/{len(rows)} planned); "
         f"KOMO solve median {figures['komo_solve_median_s']:.3f} s, "
-        f"p90 {figures['komo_solve_p90_s']:.3f} s; description to first arm motion median "
+        f"p90 {figures['komo_solve_p90_s']:.3f} s (the accepted solve; with fallbacks: median "
+        f"{figures['planning_median_s']:.2f} s, p90 {figures['planning_p90_s']:.2f} s); "
+        "description to first arm motion median "
         f"{figures['to_first_motion_median_s']:.2f} s, p90 {figures['to_first_motion_p90_s']:.2f} s"
     )
     reach = figures["reach"]

@@ -93,6 +93,8 @@ class DemoSession:
         self.bodies = world.build_scene(self.client, scene, seed)
         self.robot = pr2.load_pr2(self.client)
         self.executor = Executor(self.robot)
+        for side in pr2.SIDES:  # parses rai's model now, not after the description arrives
+            shoulder(side)
 
     def close(self) -> None:
         """Disconnect the pybullet client (if this session created it)."""
