@@ -172,7 +172,8 @@ class DemoSession:
         result.timings["execution_s"] = execution.wall_s
         result.timings["simulated_s"] = execution.sim_s
         by_body = {body: block for block, body in self.bodies.items()}
-        result.grasped = by_body.get(execution.grasped_body) if execution.grasped_body else None
+        grasped = execution.grasped_body
+        result.grasped = by_body.get(grasped) if grasped is not None else None
         result.success = result.grasped is not None and result.grasped == result.identified
 
     def robot_configuration(self) -> dict[str, float]:
