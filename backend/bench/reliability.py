@@ -21,6 +21,8 @@ import tempfile
 import time
 import uuid
 from collections import Counter
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -33,6 +35,17 @@ ROOT = Path(__file__).resolve().parents[2]
 START_TIMEOUT_SECONDS = 120.0
 NO_LIMIT = 10**9
 PLAYERS_PER_ADDRESS = 25
+
+
+@contextmanager
+def open_db(path: Path) -> Iterator[sqlite3.Connection]:
+    """A connection to ``path`` that commits on success and is closed afterwards."""
+    connection = sqlite3.connect(path)
+    try:
+        with connection:
+            yield connection
+    finally:
+        connection.close()
 
 
 def free_port() -> int:
@@ -254,13 +267,13 @@ def resubmit_unacknowledged(url: str, log: SubmitLog) -> Counter[int]:
 
 def integrity(db_path: Path) -> list[str]:
     """The lines of ``PRAGMA integrity_check`` (``["ok"]`` for an intact file)."""
-    with sqlite3.connect(db_path) as connection:
+    with open_db(db_path) as connection:
         return [row[0] for row in connection.execute("PRAGMA integrity_check")]
 
 
 def stored_client_ids(db_path: Path) -> Counter[str]:
     """How many selection rows each client id has."""
-    with sqlite3.connect(db_path) as connection:
+    with open_db(db_path) as connection:
         rows = connection.execute("SELECT client_id FROM selections").fetchall()
     return Counter(r[0] for r in rows)
 
@@ -312,14 +325,14 @@ def crash_trials(
 
 def active_version(db_path: Path) -> str | None:
     """The version the store marks active."""
-    with sqlite3.connect(db_path) as connection:
+    with open_db(db_path) as connection:
         row = connection.execute("SELECT version FROM model_versions WHERE active").fetchone()
     return row[0] if row else None
 
 
 def job_state(db_path: Path, job_id: int) -> str:
     """The stored state of a retrain job."""
-    with sqlite3.connect(db_path) as connection:
+    with open_db(db_path) as connection:
         row = connection.execute("SELECT state FROM retrain_jobs WHERE id = ?", (job_id,))
         return str(row.fetchone()[0])
 

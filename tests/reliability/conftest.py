@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import secrets
 import shutil
-import sqlite3
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -16,7 +15,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from backend.api.main import create_app
-from backend.bench.reliability import NO_LIMIT, LiveServer, seed_data_dir
+from backend.bench.reliability import NO_LIMIT, LiveServer, open_db, seed_data_dir
 from backend.settings import Settings
 
 #: A token unlikely to appear in any log by chance, so grepping the log for it means something.
@@ -90,7 +89,7 @@ def player(client: TestClient) -> dict[str, str]:
 
 def row_counts(db_path: Path) -> dict[str, int]:
     """Rows in each table of the store."""
-    with sqlite3.connect(db_path) as connection:
+    with open_db(db_path) as connection:
         return {t: connection.execute(f"SELECT count(*) FROM {t}").fetchone()[0] for t in TABLES}
 
 
