@@ -181,3 +181,30 @@ def test_restore_refuses_a_corrupted_or_foreign_file_and_keeps_the_store(
     assert stored_client_ids(live) == rows
     assert not live.with_name("deixis.db.bak").exists()
     assert check_database(live).revision == head_revision()
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="bug (backend/services/bootstrap.py _ensure_model / registry.load_active): a tampered "
+    "active version in the store stops the server from starting (ModelFileError at start-up) "
+    "instead of serving the newest intact version",
+)
+def test_a_server_starting_on_a_tampered_active_version_serves_the_previous_one(
+    data_dir: Path,
+) -> None:
+    from backend.services.bootstrap import start_services
+
+    from .conftest import app_settings
+
+    db = data_dir / "deixis.db"
+    with open_db(db) as connection:
+        previous = connection.execute("SELECT version FROM model_versions WHERE active"
+                                      ).fetchone()[0]
+    _activate_new_version(db, "v99-tampered", _tampered(_active_parameters(db)))
+    said: list[str] = []
+    services = start_services(app_settings(data_dir), say=said.append)
+    try:
+        assert services.registry.version == previous
+        assert any("v99-tampered" in line for line in said)
+    finally:
+        services.close()
