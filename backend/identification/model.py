@@ -18,6 +18,7 @@ pair's description, and per-pair softmax normalisers are segment sums over conti
 from __future__ import annotations
 
 import collections
+import dataclasses
 import functools
 import hashlib
 import itertools
@@ -45,13 +46,31 @@ from backend.identification.environment import (
     InvalidEnvironmentError,
 )
 from backend.identification.features import FEATURE_GROUPS, group_features_many
-from backend.identification.lexicon import Lexicon, LexiconError, lexicon_from_mapping, load_lexicon
+from backend.identification.lexicon import (
+    DescriptionError,
+    Lexicon,
+    LexiconError,
+    lexicon_from_mapping,
+    load_lexicon,
+)
+from backend.identification.relations import (
+    PAIR_GROUPS,
+    RelationalPart,
+    RelationLayout,
+    compile_relational,
+    expected_pair_features,
+    pair_features,
+    usable_groups,
+)
 
 MODEL_FORMAT = "deixis.identification-model"
 MODEL_FORMAT_VERSION = 1
 ASSOCIATIONS = ("manual", "full")
 SOLVERS = ("newton", "bfgs", "lbfgs")
 DEFAULT_MAX_ITER = {"newton": 100, "bfgs": 5000, "lbfgs": 5000}
+#: Fixed-point rounds of a relational fit (landmark distribution frozen within a round).
+MAX_RELATION_ROUNDS = 6
+RELATION_ROUND_TOL = 1e-5
 
 
 class NotFittedError(ValueError, AttributeError):
@@ -80,6 +99,8 @@ class FeatureLayout:
     param_symbol: np.ndarray
     param_column: np.ndarray
     symbol_offset: np.ndarray  # (n_symbols + 1,) start of each symbol's parameters
+    #: relation parameters, after the unary ones (None: the model has no relations)
+    relation_layout: RelationLayout | None = None
 
     @classmethod
     def build(cls, symbols: Sequence[str], symbol_groups: Sequence[Sequence[str]]) -> FeatureLayout:
@@ -188,6 +209,10 @@ class Design:
     pair_environment: np.ndarray  # (n_pairs,) index into environment_names
     pair_description: list[tuple[str, ...]]
     environment_names: tuple[str, ...]
+    #: the relational pairs (landmark rows and pairwise features); None without relations
+    relational: RelationalPart | None = None
+    #: per pair: (relation, sorted landmark symbols), or None for a plain description
+    pair_relation: list[tuple[str, tuple[str, ...]] | None] | None = None
 
     @property
     def n_pairs(self) -> int:
@@ -223,7 +248,18 @@ class Design:
             pair_environment=self.pair_environment[pairs],
             pair_description=[self.pair_description[i] for i in pairs],
             environment_names=self.environment_names,
+            relational=self._relational_subset(pairs),
+            pair_relation=(
+                [self.pair_relation[i] for i in pairs] if self.pair_relation is not None else None
+            ),
         )
+
+    def _relational_subset(self, pairs: np.ndarray) -> RelationalPart | None:
+        if self.relational is None:
+            return None
+        mask = np.zeros(self.n_pairs, dtype=bool)
+        mask[pairs] = True
+        return self.relational.subset(mask)
 
 
 _ANSWER = operator.attrgetter("environment", "description", "selected")
@@ -238,7 +274,8 @@ class _Answers:
     n_selected: np.ndarray  # (n_answers,) number of distinct objects selected
     selected_object: np.ndarray  # (sum n_selected,) object indices within the environment
     pair_environment: np.ndarray  # (n_pairs,)
-    pair_description: list[tuple[str, ...]]  # (n_pairs,) sorted symbols
+    pair_description: list[tuple[str, ...]]  # (n_pairs,) sorted (referent) symbols
+    pair_relation: list[tuple[str, tuple[str, ...]] | None]  # (relation, sorted landmark)
 
 
 def _group_answers(dataset: Dataset, lexicon: Lexicon, env_names: tuple[str, ...]) -> _Answers:
@@ -248,6 +285,7 @@ def _group_answers(dataset: Dataset, lexicon: Lexicon, env_names: tuple[str, ...
         n: {o: j for j, o in enumerate(e.object_ids)} for n, e in dataset.environments.items()
     }
     parsed: dict[tuple[str, ...], tuple[str, ...]] = {}
+    relation_of: dict[tuple[str, ...], tuple[str, tuple[str, ...]]] = {}
     pair_of: dict[tuple[int, tuple[str, ...]], int] = {}
     raw_pair: dict[tuple[str, tuple[str, ...]], int] = {}  # before parsing, for speed
     chosen_of: dict[tuple[str, tuple[str, ...]], tuple[int, ...]] = {}
@@ -259,7 +297,11 @@ def _group_answers(dataset: Dataset, lexicon: Lexicon, env_names: tuple[str, ...
         if i is None:
             desc = parsed.get(description)
             if desc is None:
-                desc = parsed[description] = tuple(sorted(lexicon.parse(description)))
+                structured = lexicon.parse_description(description)
+                desc = parsed[description] = structured.key()
+                if structured.relation is not None:
+                    landmark = tuple(sorted(structured.landmark))
+                    relation_of[desc] = (structured.relation, landmark)
             i = pair_of.setdefault((env_index[env_name], desc), len(pair_of))
             raw_pair[(env_name, description)] = i
         answer_pair.append(i)
@@ -272,9 +314,12 @@ def _group_answers(dataset: Dataset, lexicon: Lexicon, env_names: tuple[str, ...
     n_selected = np.fromiter(map(len, answer_chosen), dtype=np.int64, count=len(answer_chosen))
     pair_environment = np.empty(len(pair_of), dtype=np.int64)
     pair_description: list[tuple[str, ...]] = [()] * len(pair_of)
+    pair_relation: list[tuple[str, tuple[str, ...]] | None] = [None] * len(pair_of)
     for (e, desc), i in pair_of.items():
         pair_environment[i] = e
-        pair_description[i] = desc
+        relation = relation_of.get(desc)
+        pair_relation[i] = relation
+        pair_description[i] = desc[: desc.index(relation[0])] if relation else desc
     return _Answers(
         pair=np.asarray(answer_pair, dtype=np.int64),
         weight=np.fromiter(answers.values(), dtype=np.float64, count=len(answers)),
@@ -286,6 +331,7 @@ def _group_answers(dataset: Dataset, lexicon: Lexicon, env_names: tuple[str, ...
         ),
         pair_environment=pair_environment,
         pair_description=pair_description,
+        pair_relation=pair_relation,
     )
 
 
@@ -324,6 +370,36 @@ def compile_design(
         pair_environment=answers.pair_environment,
         pair_description=answers.pair_description,
         environment_names=env_names,
+        relational=_relational_part(layout, envs, answers, symbol_index),
+        pair_relation=answers.pair_relation,
+    )
+
+
+def _relational_part(
+    layout: FeatureLayout,
+    envs: list[Environment],
+    answers: _Answers,
+    symbol_index: dict[str, int],
+) -> RelationalPart | None:
+    """The relational pairs' landmark rows and pairwise features (None if there are none)."""
+    used = {r[0] for r in answers.pair_relation if r is not None}
+    if not used:
+        return None
+    rl = layout.relation_layout
+    missing = sorted(used - set(rl.relations if rl is not None else ()))
+    if missing or rl is None:
+        raise ValueError(
+            f"the layout has no parameters for relation(s) {', '.join(missing)}; "
+            "build it with IdentificationModel.layout_for(dataset)"
+        )
+
+    def landmark_phi(env_index: np.ndarray, landmarks: list[tuple[str, ...]]) -> sp.csr_matrix:
+        n = np.array([envs[e].n_objects for e in env_index], dtype=np.int64)
+        start = np.concatenate([[0], np.cumsum(n)]).astype(np.int64)
+        return _design_matrix(layout, envs, env_index, landmarks, start, symbol_index)
+
+    return compile_relational(
+        envs, answers.pair_environment, answers.pair_relation, rl, landmark_phi
     )
 
 
@@ -396,7 +472,17 @@ def _design_matrix(
 class Objective:
     """Mean KL loss, gradient and Hessian of a :class:`Design` (plus L2), fully vectorised."""
 
-    def __init__(self, design: Design, l2: float = 0.0) -> None:
+    def __init__(
+        self, design: Design, l2: float = 0.0, landmark_beta: np.ndarray | None = None
+    ) -> None:
+        """``landmark_beta`` freezes the landmark distributions of relational pairs at those
+        unary parameters (the relation columns become fixed features, so loss, gradient and
+        Hessian are exact); without it a relational design is scored with the landmark of the
+        parameters given (prediction only: :meth:`log_q` and :meth:`loss`)."""
+        self.n_unary = design.phi.shape[1]
+        self._live_relations = design.relational is not None and landmark_beta is None
+        if design.relational is not None and landmark_beta is not None:
+            design = dataclasses.replace(design, phi=self._with_relations(design, landmark_beta))
         self.design = design
         self.l2 = float(l2)
         self.n = max(design.n_identifications, 1)
@@ -407,10 +493,26 @@ class Objective:
         self._starts = design.pair_start[:-1]
         self._hess: _HessianStructure | None = None
 
+    @staticmethod
+    def _with_relations(design: Design, beta: np.ndarray) -> sp.csr_matrix:
+        """The design matrix with the relation columns at the landmark of unary ``beta``."""
+        assert design.relational is not None
+        n_unary = design.phi.shape[1]
+        block = design.relational.block(beta[:n_unary], design.pair_start, design.phi.shape[0])
+        return sp.hstack([design.phi, block], format="csr")
+
+    def _require_frozen(self) -> None:
+        if self._live_relations:
+            raise ValueError(
+                "gradients of a relational design need frozen landmarks: "
+                "Objective(design, l2, landmark_beta=beta)"
+            )
+
     def log_q(self, beta: np.ndarray) -> np.ndarray:
         """log q for every row (per-pair log-softmax of the scores)."""
         d = self.design
-        scores = d.phi @ beta
+        phi = self._with_relations(d, beta) if self._live_relations else d.phi
+        scores = phi @ beta
         if scores.size == 0:
             return scores
         shifted = scores - np.maximum.reduceat(scores, self._starts)[d.row_pair]
@@ -425,6 +527,7 @@ class Objective:
 
     def loss_grad(self, beta: np.ndarray) -> tuple[float, np.ndarray]:
         """The objective and its gradient (1/N) sum Phi (q - p) + l2 beta."""
+        self._require_frozen()
         log_q = self.log_q(beta)
         q = np.exp(log_q)
         kl = self._constant - float(self.design.target_sum @ log_q)
@@ -438,6 +541,7 @@ class Objective:
         u_i = sum_{r in i} q_r phi_r, through precomputed within-row and within-pair outer
         product index structures (built on first use).
         """
+        self._require_frozen()
         if self._hess is None:
             self._hess = _HessianStructure(self.design)
         return self._hess.hessian(np.exp(self.log_q(beta)), self._row_count, self.n, self.l2)
@@ -728,7 +832,8 @@ class IdentificationModel:
                 and all(all(e.has(r) for r in fg.requires) for e in dataset.environments.values())
             )
             groups = [available] * len(lexicon.symbols)
-        return FeatureLayout.build(lexicon.symbols, groups)
+        layout = FeatureLayout.build(lexicon.symbols, groups)
+        return dataclasses.replace(layout, relation_layout=_relation_layout(lexicon, dataset))
 
     # -- fitting
 
@@ -751,7 +856,17 @@ class IdentificationModel:
         self._check_params()
         start = time.perf_counter()
         max_iter = self.max_iter or DEFAULT_MAX_ITER[self.solver]
-        result = solve(Objective(design, self.l2), self.solver, self.tol, max_iter)
+        result = solve(
+            Objective(dataclasses.replace(design, relational=None), self.l2),
+            self.solver,
+            self.tol,
+            max_iter,
+        )
+        self.relation_rounds_ = 0
+        if design.relational is not None:
+            result = self._fit_relations(design, result, max_iter)
+        elif layout.relation_layout is not None:
+            result.beta = np.concatenate([result.beta, np.zeros(layout.relation_layout.n_params)])
         self._set_fitted(layout, lexicon, result.beta)
         self.n_iter_ = result.n_iter
         self.converged_ = result.converged
@@ -763,12 +878,48 @@ class IdentificationModel:
         self.fit_seconds_ = time.perf_counter() - start
         return self
 
+    def _fit_relations(self, design: Design, unary: FitResult, max_iter: int) -> FitResult:
+        """Fixed-point rounds: freeze the landmark distributions at the current unary
+        parameters, fit all parameters (a convex problem), repeat until the landmark
+        distributions stop moving."""
+        assert design.relational is not None
+        n_unary = design.phi.shape[1]
+        beta = unary.beta
+        landmark = design.relational.landmark_proba(beta)
+        result = unary
+        for round_ in range(1, MAX_RELATION_ROUNDS + 1):
+            objective = Objective(design, self.l2, landmark_beta=beta)
+            result = solve(objective, self.solver, self.tol, max_iter)
+            beta = result.beta[:n_unary]
+            new_landmark = design.relational.landmark_proba(beta)
+            change = float(np.max(np.abs(new_landmark - landmark), initial=0.0))
+            landmark = new_landmark
+            self.relation_rounds_ = round_
+            if change < RELATION_ROUND_TOL:
+                break
+        else:
+            result.converged = False
+            result.message += "; landmark fixed point not reached"
+        # The loss at the landmark of the final parameters.
+        result.loss = Objective(design, self.l2).loss(result.beta)
+        return result
+
     def _set_fitted(self, layout: FeatureLayout, lexicon: Lexicon, beta: np.ndarray) -> None:
         self.layout_ = layout
         self.lexicon_ = lexicon
         self.coef_ = np.asarray(beta, dtype=np.float64)
         self.symbol_groups_ = dict(zip(layout.symbols, layout.symbol_groups, strict=True))
-        self._weights = layout.weight_matrix(self.coef_)
+        rl = layout.relation_layout
+        tail = self.coef_[layout.n_params :]
+        self.relation_coef_: dict[str, np.ndarray] = (
+            {r: tail[rl.offset[i] : rl.offset[i + 1]] for i, r in enumerate(rl.relations)}
+            if rl is not None
+            else {}
+        )
+        self.relation_groups_ = (
+            dict(zip(rl.relations, rl.groups, strict=True)) if rl is not None else {}
+        )
+        self._weights = layout.weight_matrix(self.coef_[: layout.n_params])
         self._symbol_column = {s: i for i, s in enumerate(layout.symbols)}
         self._cache: weakref.WeakKeyDictionary[Environment, np.ndarray] = (
             weakref.WeakKeyDictionary()
@@ -805,19 +956,58 @@ class IdentificationModel:
         key = description if isinstance(description, str) else tuple(description)
         w = self._desc_cache.get(key)
         if w is None:
-            symbols = self.lexicon_.parse(description)
-            w = self._weights[:, [self._symbol_column[s] for s in symbols]].sum(axis=1)
+            symbols = self.lexicon_.parse_description(description).referent
+            w = self._symbols_weights(symbols)
             if len(self._desc_cache) < 4096:
                 self._desc_cache[key] = w
         return w
 
+    def _symbols_weights(self, symbols: Sequence[str]) -> np.ndarray:
+        return self._weights[:, [self._symbol_column[s] for s in symbols]].sum(axis=1)
+
     def decision_function(
         self, environment: Environment, description: str | Sequence[str]
     ) -> np.ndarray:
-        """Scores sum_{s in D} phi_s(o; E)^T beta_s per object (log-probabilities + a constant)."""
+        """Scores sum_{s in D} phi_s(o; E)^T beta_s per object (log-probabilities + a constant).
+
+        A relational description adds psibar_r(o)^T gamma_r, the relation features expected
+        under the landmark distribution P(l | D_lm) (:mod:`backend.identification.relations`).
+        """
         self._check_fitted()
         w = self._description_weights(description)
-        return self.environment_features(environment) @ w
+        scores = self.environment_features(environment) @ w
+        structured = self.lexicon_.parse_description(description)
+        if structured.relation is not None:
+            scores = scores + self._relation_scores(
+                environment, structured.relation, structured.landmark
+            )
+        return scores
+
+    def _relation_scores(
+        self, environment: Environment, relation: str, landmark: Sequence[str]
+    ) -> np.ndarray:
+        """psibar_r(o)^T gamma_r for every object."""
+        gamma = self.relation_coef_.get(relation)
+        if gamma is None:
+            trained = ", ".join(self.relation_coef_) or "none"
+            raise DescriptionError(
+                f"this model has no parameters for the relation {relation!r} (trained relations: "
+                f"{trained}); train it on identifications of descriptions that use it"
+            )
+        groups = self.relation_groups_[relation]
+        missing = sorted(
+            {r for g in groups for r in PAIR_GROUPS[g].requires if not environment.has(r)}
+        )
+        if missing:
+            raise InvalidEnvironmentError(
+                f"{environment.name}: lacks the raw features {', '.join(missing)} that the "
+                f"relation {relation!r} uses; present: {', '.join(environment.feature_names)}"
+            )
+        lm_scores = self.environment_features(environment) @ self._symbols_weights(landmark)
+        p_landmark = np.exp(lm_scores - lm_scores.max())
+        p_landmark /= p_landmark.sum()
+        psi = pair_features(environment, groups)
+        return expected_pair_features(psi, p_landmark) @ gamma
 
     def predict_proba(
         self, environment: Environment, description: str | Sequence[str]
@@ -836,19 +1026,39 @@ class IdentificationModel:
     ) -> dict[str, np.ndarray]:
         """Each symbol's score contribution phi_s(o; E)^T beta_s per object, shape (n_objects,)."""
         self._check_fitted()
-        symbols = self.lexicon_.parse(description)
+        structured = self.lexicon_.parse_description(description)
         feats = self.environment_features(environment)
-        return {s: feats @ self._weights[:, self._symbol_column[s]] for s in symbols}
+        parts = {s: feats @ self._weights[:, self._symbol_column[s]] for s in structured.referent}
+        if structured.relation is not None:
+            parts[structured.relation] = self._relation_scores(
+                environment, structured.relation, structured.landmark
+            )
+        return parts
 
     # -- persistence
 
     def _content(self) -> dict[str, Any]:
-        return {
+        content: dict[str, Any] = {
             "lexicon": self.lexicon_.to_dict(),
             "symbol_groups": {s: list(g) for s, g in self.symbol_groups_.items()},
             "feature_maps": self.layout_.feature_maps(),
             "coef": {s: c.tolist() for s, c in self.coef_by_symbol_.items()},
         }
+        # Only models whose lexicon has relations carry these keys, so plain models keep
+        # their content (and checksum) as before.
+        if self.lexicon_.relations:
+            rl = self.layout_.relation_layout
+            maps = rl.feature_maps() if rl is not None else {}
+            content["lexicon_relations"] = self.lexicon_.relations_to_dict()
+            content["relations"] = {
+                r: {
+                    "groups": list(self.relation_groups_[r]),
+                    "feature_maps": maps[r],
+                    "coef": c.tolist(),
+                }
+                for r, c in self.relation_coef_.items()
+            }
+        return content
 
     def to_dict(self) -> dict[str, Any]:
         """The fitted model as a JSON-ready dict (format version, lexicon, feature maps, parameters,
@@ -895,13 +1105,18 @@ class IdentificationModel:
         ]
         _require(not missing, f"model file lacks {', '.join(missing)}")
         content = {k: data[k] for k in ("lexicon", "symbol_groups", "feature_maps", "coef")}
+        content.update({k: data[k] for k in ("lexicon_relations", "relations") if k in data})
         _require(
             _content_hash(content) == data["checksum"],
             "model file is corrupted: its checksum does not match its parameters; "
             "retrain or restore it",
         )
         try:
-            lexicon = lexicon_from_mapping(content["lexicon"], source="model file lexicon")
+            lexicon = lexicon_from_mapping(
+                content["lexicon"],
+                source="model file lexicon",
+                relations=content.get("lexicon_relations"),
+            )
         except LexiconError as exc:
             raise ModelFileError(str(exc)) from None
         groups = content["symbol_groups"]
@@ -931,6 +1146,8 @@ class IdentificationModel:
             beta.size == layout.n_params and bool(np.all(np.isfinite(beta))),
             "coef has the wrong size or non-finite values",
         )
+        layout, gamma = _relations_from_content(content.get("relations"), lexicon, layout)
+        beta = np.concatenate([beta, gamma])
         hyper = data.get("hyperparameters", {})
         model = cls(lexicon=lexicon, **{k: hyper[k] for k in cls().get_params() if k in hyper})
         model._set_fitted(layout, lexicon, beta)
@@ -982,6 +1199,55 @@ def _symbol_counts(design: Design, symbols: Sequence[str]) -> dict[str, int]:
         for s in description:
             counts[s] += int(count)
     return counts
+
+
+def _relation_layout(lexicon: Lexicon, dataset: Dataset) -> RelationLayout | None:
+    """Parameters for the relations that ``dataset``'s descriptions use (None if none do)."""
+    if not lexicon.relations:
+        return None
+    words = {w for i in dataset.identifications for w in i.description}
+    used = [r for r in lexicon.relations if r in words]
+    if not used:
+        return None
+    envs = list(dataset.environments.values())
+    groups = [usable_groups(lexicon.relations[r], envs) for r in used]
+    bare = [r for r, g in zip(used, groups, strict=True) if not g]
+    if bare:
+        raise ValueError(
+            f"relation(s) {', '.join(bare)}: no pairwise feature group has its raw features in "
+            "every training environment"
+        )
+    return RelationLayout(tuple(used), tuple(groups))
+
+
+def _relations_from_content(
+    relations: Any, lexicon: Lexicon, layout: FeatureLayout
+) -> tuple[FeatureLayout, np.ndarray]:
+    """The relation layout and parameters stored in a model file (none for plain models)."""
+    if not relations:
+        return layout, np.zeros(0)
+    _require(isinstance(relations, dict), "relations must be an object")
+    names = tuple(relations)
+    _require(all(r in lexicon.relations for r in names), "model relations are not in its lexicon")
+    groups = tuple(tuple(relations[r]["groups"]) for r in names)
+    _require(
+        all(g in PAIR_GROUPS for gs in groups for g in gs),
+        "model uses pairwise feature groups unknown to this version",
+    )
+    rl = RelationLayout(names, groups)
+    maps = rl.feature_maps()
+    _require(
+        all(maps[r] == relations[r]["feature_maps"] for r in names),
+        "model's relation feature maps differ from this version's; retrain the model",
+    )
+    gamma = np.concatenate(
+        [np.asarray(relations[r]["coef"], dtype=np.float64).ravel() for r in names]
+    )
+    _require(
+        gamma.size == rl.n_params and bool(np.all(np.isfinite(gamma))),
+        "relation coef has the wrong size or non-finite values",
+    )
+    return dataclasses.replace(layout, relation_layout=rl), gamma
 
 
 def _require(condition: bool, message: str) -> None:

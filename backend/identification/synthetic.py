@@ -233,3 +233,141 @@ def random_dataset(
                 for a, selected in enumerate(selections)
             )
     return Dataset(envs, idents)
+
+
+# ----------------------------------------------------------------------------- relations
+
+#: The relation words of the bundled lexicon.
+RELATIONS = ("next_to", "left_of", "right_of", "behind", "in_front_of", "on")
+
+
+def stack_objects(rng: np.random.Generator, env: Environment, n_stacks: int) -> Environment:
+    """``env`` with ``n_stacks`` objects moved onto others, as a camera from the front sees a
+    stack: centred over the support, the bottom edge in the upper part of its top face."""
+    n = env.n_objects
+    if n < 2 or n_stacks < 1:
+        return env
+    features = env.features.copy()
+    col = {c: i for i, c in enumerate(env.feature_names)}
+    order = rng.permutation(n)
+    for k in range(min(n_stacks, n // 2)):
+        top, support = order[2 * k], order[2 * k + 1]
+        x_s, y_s, h_s = (features[support, col[c]] for c in ("x", "y", "height"))
+        h_t = features[top, col["height"]]
+        features[top, col["x"]] = x_s + rng.normal(0.0, 0.004)
+        features[top, col["y"]] = y_s - 0.2 * h_s - h_t / 2
+    return Environment(env.name, env.object_ids, features, env.feature_names, env.category)
+
+
+def relation_meaning(env: Environment, relation: str) -> np.ndarray:
+    """M[o, l]: how well "o <relation> l" fits according to the simulated annotators."""
+    x, y = env.column("x"), env.column("y")
+    w, h = env.column("width"), env.column("height")
+    dx, dy = x[:, None] - x[None, :], y[:, None] - y[None, :]
+    d = np.hypot(dx, dy)
+    n = env.n_objects
+    closeness = -2.0 * d / max(float(d.sum() / max(n * (n - 1), 1)), 1e-6)
+    if relation == "next_to":
+        return 2.0 * closeness
+    if relation in ("left_of", "right_of", "behind", "in_front_of"):
+        offset = {"left_of": -dx, "right_of": dx, "behind": -dy, "in_front_of": dy}[relation]
+        return 3.0 * np.tanh(offset / 0.04) + closeness
+    if relation == "on":
+        left = np.maximum((x - w / 2)[:, None], (x - w / 2)[None, :])
+        right = np.minimum((x + w / 2)[:, None], (x + w / 2)[None, :])
+        overlap = np.clip(right - left, 0.0, None) / w[:, None]
+        gap = np.abs((y + h / 2)[:, None] - y[None, :]) / h[None, :]
+        return 4.0 * overlap - 4.0 * gap
+    raise ValueError(f"unknown relation {relation!r}; known: {', '.join(RELATIONS)}")
+
+
+def relational_utility(
+    env: Environment, referent: Sequence[str], relation: str, landmark: Sequence[str]
+) -> np.ndarray:
+    """The simulated annotators' utility of each object for ``referent relation landmark``:
+    referent meaning + log sum_{l != o} P(l | landmark) exp(M[o, l]) (a person weighs the
+    likely landmarks), P(l | landmark) the softmax of the landmark symbols' meaning."""
+    lm = np.sum([symbol_meaning(env, s) for s in landmark], axis=0)
+    p = np.exp(lm - lm.max())
+    p /= p.sum()
+    m = relation_meaning(env, relation)
+    weights = np.broadcast_to(p, m.shape).copy()
+    np.fill_diagonal(weights, 0.0)
+    with np.errstate(divide="ignore"):
+        mix = np.log(np.maximum((weights * np.exp(m - m.max())).sum(axis=1), 1e-300)) + m.max()
+    ref = np.sum([symbol_meaning(env, s) for s in referent], axis=0) if referent else 0.0
+    return ref + mix
+
+
+def relational_selections(
+    rng: np.random.Generator,
+    env: Environment,
+    description: tuple[Sequence[str], str, Sequence[str]],
+    n_annotators: int,
+    noise: float = 0.5,
+    margin: float = 0.4,
+) -> list[tuple[str, ...]]:
+    """Each simulated annotator's selection for a (referent, relation, landmark) description."""
+    utility = relational_utility(env, *description)
+    noisy = utility[None, :] + noise * rng.gumbel(size=(n_annotators, env.n_objects))
+    chosen = noisy >= noisy.max(axis=1, keepdims=True) - margin
+    ids = np.asarray(env.object_ids, dtype=object)
+    return [tuple(ids[row]) for row in chosen]
+
+
+def random_relational_description(
+    rng: np.random.Generator,
+    env: Environment,
+    relations: Sequence[str] = RELATIONS,
+    suits: np.ndarray | None = None,
+) -> tuple[tuple[str, ...], str, tuple[str, ...]]:
+    """A random target's description through the landmark that fits a random relation best:
+    zero or one referent symbol, the relation, and one or two symbols that suit the landmark."""
+    suits = suits if suits is not None else suiting_symbols(symbol_meanings(env))
+    relation = str(rng.choice(list(relations)))
+    target = int(rng.integers(env.n_objects))
+    m = relation_meaning(env, relation)[target].copy()
+    m[target] = -np.inf
+    landmark_object = int(np.argmax(m))
+
+    def fitting(obj: int, k: int) -> tuple[str, ...]:
+        words = [s for s, ok in zip(PAPER_SYMBOLS, suits[:, obj], strict=True) if ok]
+        colour = [s for s in words if _GROUP_OF[s] == "color"]
+        pool = colour + [s for s in words if s not in colour]
+        return tuple(pool[:k])
+
+    landmark = fitting(landmark_object, int(rng.integers(1, 3))) or ("left",)
+    referent = fitting(target, int(rng.integers(0, 2)))
+    return referent, relation, landmark
+
+
+def random_relational_dataset(
+    rng: np.random.Generator,
+    n_environments: int,
+    relational_per_environment: int = 12,
+    plain_per_environment: int = 12,
+    annotators: int = 10,
+    n_objects: tuple[int, int] = (4, 10),
+    relations: Sequence[str] = RELATIONS,
+) -> Dataset:
+    """Synthetic environments ``rel_<i>`` (one or two stacks each) with plain and relational
+    descriptions answered by simulated annotators (all marked synthetic)."""
+    envs: dict[str, Environment] = {}
+    idents: list[Identification] = []
+    names = [f"sim{a}" for a in range(annotators)]
+    for i in range(n_environments):
+        n = int(rng.integers(n_objects[0], n_objects[1] + 1))
+        env = stack_objects(rng, random_environment(rng, n, f"rel_{i}", i % 5 + 1), 1 + i % 2)
+        envs[env.name] = env
+        meanings = symbol_meanings(env)
+        suits = suiting_symbols(meanings)
+        for _ in range(plain_per_environment):
+            description = random_description(rng, env, meanings=meanings, suits=suits)
+            for a, sel in enumerate(simulated_selections(rng, env, description, annotators)):
+                idents.append(Identification(env.name, description, sel, names[a], True))
+        for _ in range(relational_per_environment):
+            parts = random_relational_description(rng, env, relations, suits)
+            words = (*parts[0], parts[1], *parts[2])
+            for a, sel in enumerate(relational_selections(rng, env, parts, annotators)):
+                idents.append(Identification(env.name, words, sel, names[a], True))
+    return Dataset(envs, idents)

@@ -1,0 +1,264 @@
+"""Relational symbols: parsing, pairwise features, the relational design and the fitted model."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from backend.identification.dataset import Dataset
+from backend.identification.environment import Environment
+from backend.identification.evaluation import cross_validate
+from backend.identification.lexicon import (
+    DescriptionError,
+    LexiconError,
+    StructuredDescription,
+    UnknownSymbolError,
+    lexicon_from_mapping,
+    load_lexicon,
+)
+from backend.identification.model import IdentificationModel, Objective, compile_design
+from backend.identification.relations import (
+    expected_pair_features,
+    landmark_weights,
+    pair_features,
+)
+from backend.identification.synthetic import (
+    random_dataset,
+    random_environment,
+    random_relational_dataset,
+    stack_objects,
+)
+
+
+@pytest.fixture(scope="module")
+def dataset() -> Dataset:
+    return random_relational_dataset(np.random.default_rng(3), 30)
+
+
+@pytest.fixture(scope="module")
+def fitted(dataset: Dataset) -> IdentificationModel:
+    return IdentificationModel().fit(dataset)
+
+
+# ----------------------------------------------------------------------------- language
+
+
+def test_relational_description_parses_into_referent_relation_landmark() -> None:
+    lexicon = load_lexicon()
+    parsed = lexicon.parse_description("Red big next_to blue, blue")
+    assert parsed == StructuredDescription(("red", "big"), "next_to", ("blue",))
+    assert lexicon.parse("red big next_to blue") == ("red", "big", "next_to", "blue")
+    assert lexicon.parse_description("on green").referent == ()
+    # Plain descriptions keep their old parsed form.
+    assert lexicon.parse("green left green") == ("green", "left")
+    assert not lexicon.parse_description("green left").is_relational
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("red next_to", "needs landmark words"),
+        ("red on blue left_of green", "2 relations"),
+        ("red nextto blue", "Did you mean 'next_to'"),
+    ],
+)
+def test_bad_relational_descriptions_say_what_is_wrong(text: str, message: str) -> None:
+    with pytest.raises(DescriptionError, match=message):
+        load_lexicon().parse_description(text)
+
+
+def test_unknown_word_lists_the_relations_too() -> None:
+    with pytest.raises(UnknownSymbolError, match="relations: next_to, left_of"):
+        load_lexicon().parse("red besides blue")
+
+
+def test_lexicon_file_relations_are_validated() -> None:
+    with pytest.raises(LexiconError, match="pairwise groups"):
+        lexicon_from_mapping({"red": "hue"}, relations={"near": ["hue"]})
+    with pytest.raises(LexiconError, match="both a symbol and a relation"):
+        lexicon_from_mapping({"red": "hue"}, relations={"red": ["distance_2d"]})
+    assert load_lexicon().relations["on"] == ("stack_2d", "stack_3d")
+
+
+# ----------------------------------------------------------------------------- features
+
+
+def test_pair_offsets_are_antisymmetric_and_contextual() -> None:
+    env = random_environment(np.random.default_rng(0), 6, "e")
+    psi = pair_features(env, ["offset_2d", "distance_2d"])
+    assert psi.shape == (6, 6, 4)
+    np.testing.assert_allclose(psi[:, :, :2], -psi.transpose(1, 0, 2)[:, :, :2])
+    np.testing.assert_allclose(psi[:, :, 2:], psi.transpose(1, 0, 2)[:, :, 2:])
+    # Shrinking the scene around its centre leaves the contextual features unchanged.
+    features = env.features.copy()
+    for c in (0, 1):
+        features[:, c] = 0.5 + 0.5 * (features[:, c] - 0.5)
+    shrunk = Environment("s", env.object_ids, features, env.feature_names)
+    np.testing.assert_allclose(pair_features(shrunk, ["offset_2d", "distance_2d"]), psi)
+
+
+def test_a_stacked_block_overlaps_its_support() -> None:
+    rng = np.random.default_rng(4)
+    env = stack_objects(rng, random_environment(rng, 2, "e"), 1)
+    top = int(np.argmin(env.column("y")))
+    psi = pair_features(env, ["stack_2d"])
+    assert psi[top, 1 - top, 0] > 0.85  # overlap_x
+    # Its bottom edge lies in the support's upper face (0.2 of the support's height above its
+    # centre), the support's bottom edge far below the top block's centre.
+    assert psi[top, 1 - top, 2] == pytest.approx(0.2)
+    assert psi[1 - top, top, 2] > 0.5
+
+
+def test_landmark_weights_exclude_the_referent() -> None:
+    p = np.array([0.7, 0.2, 0.1])
+    w = landmark_weights(p)
+    np.testing.assert_allclose(np.diag(w), 0.0)
+    np.testing.assert_allclose(w.sum(axis=1), 1.0)
+    np.testing.assert_allclose(w[0], [0.0, 2 / 3, 1 / 3])
+    psi = np.arange(18, dtype=float).reshape(3, 3, 2)
+    expected = 0.7 / 0.8 * psi[1, 0] + 0.1 / 0.8 * psi[1, 2]
+    np.testing.assert_allclose(expected_pair_features(psi, p)[1], expected)
+    assert expected_pair_features(np.ones((1, 1, 2)), np.ones(1)).tolist() == [[0.0, 0.0]]
+
+
+# ----------------------------------------------------------------------------- design and fit
+
+
+def _relational_objective(dataset: Dataset, l2: float) -> tuple[Objective, np.ndarray]:
+    model = IdentificationModel(l2=l2)
+    design = compile_design(dataset, model.layout_for(dataset), load_lexicon())
+    assert design.relational is not None
+    landmark_beta = np.random.default_rng(2).normal(0, 0.5, design.phi.shape[1])
+    return Objective(design, l2, landmark_beta=landmark_beta), landmark_beta
+
+
+@pytest.mark.parametrize("l2", [0.0, 0.1])
+def test_relational_gradient_and_hessian_match_finite_differences(dataset, l2) -> None:
+    obj, _ = _relational_objective(dataset.subset(["rel_0", "rel_1"]), l2)
+    beta = np.random.default_rng(0).normal(0, 0.5, obj.design.phi.shape[1])
+    eps = 1e-6
+    basis = np.eye(beta.size)
+    _, grad = obj.loss_grad(beta)
+    numeric = np.array(
+        [(obj.loss(beta + eps * e) - obj.loss(beta - eps * e)) / (2 * eps) for e in basis]
+    )
+    np.testing.assert_allclose(grad, numeric, rtol=1e-5, atol=1e-7)
+    hess_numeric = np.array(
+        [
+            (obj.loss_grad(beta + eps * e)[1] - obj.loss_grad(beta - eps * e)[1]) / (2 * eps)
+            for e in basis
+        ]
+    )
+    np.testing.assert_allclose(obj.hessian(beta), hess_numeric, rtol=1e-4, atol=1e-6)
+
+
+def test_live_landmark_scoring_equals_frozen_at_the_same_parameters(dataset) -> None:
+    obj, landmark_beta = _relational_objective(dataset.subset(["rel_2", "rel_3"]), 0.0)
+    beta = np.random.default_rng(5).normal(0, 0.5, obj.design.phi.shape[1])
+    beta[: landmark_beta.size] = landmark_beta
+    subset = dataset.subset(["rel_2", "rel_3"])
+    live = Objective(
+        compile_design(subset, IdentificationModel().layout_for(subset), load_lexicon())
+    )
+    np.testing.assert_allclose(live.log_q(beta), obj.log_q(beta), atol=1e-12)
+    with pytest.raises(ValueError, match="frozen landmarks"):
+        live.loss_grad(beta)
+
+
+def test_predict_proba_agrees_with_the_design_scoring(fitted, dataset) -> None:
+    design = compile_design(dataset, fitted.layout_, fitted.lexicon_)
+    log_q = Objective(design).log_q(fitted.coef_)
+    relational = [i for i, r in enumerate(design.pair_relation) if r is not None]
+    assert len(relational) > 100
+    for pair in relational[::15]:
+        env = dataset.environments[design.environment_names[design.pair_environment[pair]]]
+        relation, landmark = design.pair_relation[pair]
+        words = (*design.pair_description[pair], relation, *landmark)
+        rows = slice(design.pair_start[pair], design.pair_start[pair + 1])
+        np.testing.assert_allclose(fitted.predict_proba(env, words), np.exp(log_q[rows]), atol=1e-9)
+
+
+def test_relations_are_learned_with_the_expected_directions(fitted) -> None:
+    assert fitted.converged_
+    assert 1 <= fitted.relation_rounds_ < 6
+    gamma = fitted.relation_coef_
+    assert gamma["left_of"][0] < 0 < gamma["right_of"][0]  # dx_z
+    assert gamma["behind"][1] < 0 < gamma["in_front_of"][1]  # dy_z (image y grows downwards)
+    assert gamma["next_to"][0] < 0  # closer is better
+    assert gamma["on"][0] > 0 > gamma["on"][2]  # overlapping, resting on the top face
+
+
+def test_the_relation_singles_out_targets_the_referent_words_cannot(fitted) -> None:
+    test = random_relational_dataset(np.random.default_rng(11), 15)
+    relational = [
+        i
+        for i in test.identifications
+        if fitted.lexicon_.parse_description(i.description).is_relational
+    ]
+    hits, referent_hits = 0.0, 0.0
+    for ident in relational:
+        env = test.environments[ident.environment]
+        parsed = fitted.lexicon_.parse_description(ident.description)
+        best = env.object_ids[int(np.argmax(fitted.predict_proba(env, parsed.words)))]
+        hits += best in ident.selected
+        if parsed.referent:
+            p = fitted.predict_proba(env, parsed.referent)
+            referent_hits += env.object_ids[int(np.argmax(p))] in ident.selected
+        else:
+            referent_hits += 1 / env.n_objects
+    assert hits / len(relational) > 0.6
+    assert hits / len(relational) > referent_hits / len(relational) + 0.25
+
+
+def test_explain_gives_the_relation_its_own_part(fitted, dataset) -> None:
+    env = dataset.environments["rel_4"]
+    parts = fitted.explain(env, "red next_to blue")
+    assert set(parts) == {"red", "next_to"}
+    np.testing.assert_allclose(
+        parts["red"] + parts["next_to"], fitted.decision_function(env, "red next_to blue")
+    )
+
+
+def test_relational_model_round_trips_and_plain_models_refuse_relations(
+    fitted, dataset, tmp_path
+) -> None:
+    path = tmp_path / "model.json"
+    fitted.save(path)
+    loaded = IdentificationModel.load(path)
+    env = dataset.environments["rel_5"]
+    for text in ("on blue", "big left_of red green", "green right"):
+        np.testing.assert_allclose(loaded.predict_proba(env, text), fitted.predict_proba(env, text))
+    assert loaded.version_ == fitted.version_
+    plain = IdentificationModel().fit(
+        random_dataset(np.random.default_rng(1), 6, descriptions_per_environment=10, annotators=3)
+    )
+    assert plain.layout_.relation_layout is None and plain.coef_.size == 40
+    with pytest.raises(DescriptionError, match="no parameters for the relation 'on'"):
+        plain.predict_proba(env, "red on blue")
+
+
+def test_relational_dataset_round_trips_and_cross_validates(dataset, tmp_path) -> None:
+    small = dataset.subset([f"rel_{i}" for i in range(10)])
+    small.save(tmp_path / "d.json")
+    again = Dataset.load(tmp_path / "d.json")
+    assert [i.description for i in again.identifications] == [
+        i.description for i in small.identifications
+    ]
+    relational = IdentificationModel()
+    with_relations = cross_validate(small, "environment", relational)
+    # The same identifications read without their relation (referent words only, the
+    # landmark words dropped): held out, the relation must explain people's choices better.
+    lexicon = load_lexicon()
+    stripped = Dataset(
+        small.environments,
+        [
+            dataclasses.replace(
+                i, description=lexicon.parse_description(i.description).referent or ("left",)
+            )
+            for i in small.identifications
+        ],
+    )
+    without = cross_validate(stripped, "environment", relational)
+    assert with_relations.average["kl"] < without.average["kl"]
