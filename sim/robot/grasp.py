@@ -29,6 +29,7 @@ TALL_PITCHES = (15.0, 30.0, 45.0, 60.0)
 #: above first: the folded arm cannot bring the gripper in at a shallow angle.
 NEAR_REACH = 0.45
 NEAR_PITCHES = (90.0, 75.0, 60.0, 45.0)
+NEAR_TALL_PITCHES = (90.0, 15.0, 30.0, 45.0)
 #: The pads reach this far beyond the tool point along the approach, and this far to either
 #: side of it across the palm: the pad bottoms must stay clear of the table.
 PAD_REACH = 0.019
@@ -162,7 +163,7 @@ def grasp_candidates(points: np.ndarray, reach_from: np.ndarray) -> list[GraspCa
         # either way fits: approach along the arm's reach first (closing across it)
         closings.sort(key=lambda c: -abs(float(np.array([-c[0][1], c[0][0]]) @ towards)))
     if np.linalg.norm(towards) < NEAR_REACH:
-        pitches = NEAR_PITCHES
+        pitches = NEAR_TALL_PITCHES if shape.is_tall else NEAR_PITCHES
     else:
         pitches = TALL_PITCHES if shape.is_tall else CUBE_PITCHES
     out = []
