@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import uuid
 from collections.abc import Callable
-from pathlib import Path
 
 import httpx
 
@@ -37,7 +36,7 @@ def test_ten_players_submitting_store_each_acknowledged_selection_exactly_once(
 
 
 def test_one_client_flooding_gets_429_and_nothing_past_the_limit_is_stored(
-    live_server: Callable[..., LiveServer], data_dir: Path
+    live_server: Callable[..., LiveServer],
 ) -> None:
     limit = 15
     server = live_server(submit_rate_per_minute=limit)
@@ -58,10 +57,7 @@ def test_one_client_flooding_gets_429_and_nothing_past_the_limit_is_stored(
     stored = stored_client_ids(server.db_path)
     assert statuses == [201] * limit + [429] * (len(sent) - limit)
     assert [c for c in sent if stored[c]] == sent[:limit]
-
-
-def test_one_address_creating_players_is_limited(live_server: Callable[..., LiveServer]) -> None:
-    server = live_server()
+    # New players: 30 a minute from one address (the load's players came from 127.0.0.2).
     with httpx.Client(base_url=server.url, timeout=30) as client:
-        statuses = [client.post("/api/players", json={}).status_code for _ in range(35)]
-    assert statuses.count(201) == 30 and statuses[30:] == [429] * 5
+        created = [client.post("/api/players", json={}).status_code for _ in range(35)]
+    assert created == [201] * 30 + [429] * 5

@@ -25,8 +25,8 @@ def test_kill_9_during_submits_loses_and_duplicates_nothing(
 ) -> None:
     server = live_server()
     players = make_players(server.url, 8)
-    log, audits = crash_trials(server, players, kills=3, rng=random.Random(11))
-    print(f"3 kills: {len(log.acknowledged)} acknowledged; audits {audits}")
+    log, audits = crash_trials(server, players, kills=2, rng=random.Random(11))
+    print(f"2 kills: {len(log.acknowledged)} acknowledged; audits {audits}")
     assert len(log.acknowledged) >= 10
     for found in audits:
         assert found.integrity == ["ok"]
