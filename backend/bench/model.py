@@ -11,7 +11,6 @@ from __future__ import annotations
 import functools
 import json
 import os
-import resource
 import subprocess
 import sys
 import time
@@ -149,16 +148,22 @@ def measure_scale(n_environments: int, solvers: tuple[str, ...]) -> dict[str, An
         result[f"fit_{solver}_iterations"] = model.n_iter_
         result[f"fit_{solver}_converged"] = bool(model.converged_)
         result["distinct_pairs"] = model.n_pairs_
-        result[f"peak_rss_after_{solver}_mb"] = (
-            resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-        )
+        result[f"peak_rss_after_{solver}_mb"] = _proc_status_mb("VmHWM")
     return result
 
 
 def _current_rss_mb() -> float:
-    with open("/proc/self/statm", encoding="ascii") as f:
-        pages = int(f.read().split()[1])
-    return pages * resource.getpagesize() / 2**20
+    return _proc_status_mb("VmRSS")
+
+
+def _proc_status_mb(field: str) -> float:
+    # VmRSS and VmHWM come from the same kernel counters, so peak >= current always holds
+    # (getrusage's ru_maxrss is synced lazily and can read below /proc/self/statm).
+    with open("/proc/self/status", encoding="ascii") as f:
+        for line in f:
+            if line.startswith(field + ":"):
+                return int(line.split()[1]) / 1024
+    raise RuntimeError(f"/proc/self/status has no {field}")
 
 
 def _in_subprocess(n_environments: int, solvers: tuple[str, ...]) -> dict[str, Any]:
