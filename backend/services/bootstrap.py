@@ -72,7 +72,7 @@ def _seed_if_empty(factory: sessionmaker[Session], settings: Settings, say: Say)
 
 
 def _ensure_model(factory: sessionmaker[Session], registry: ModelRegistry, say: Say) -> None:
-    if registry.load_active(factory):
+    if registry.load_active(factory, say) or registry.current is not None:
         return
     with factory() as session:
         if count_selections(session) == 0:

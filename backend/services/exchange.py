@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import re
 from dataclasses import dataclass
 from datetime import datetime
 from typing import Any
@@ -38,6 +39,8 @@ EXPORT_COLUMNS = (
     "created_at",
 )
 MAX_IMPORT_LINES = 200_000
+#: The client ids POST /api/selections accepts (the import takes no others).
+CLIENT_ID = re.compile(rf"[A-Za-z0-9_-]{{8,{MAX_CLIENT_ID}}}")
 
 
 class ImportFormatError(ValueError):
@@ -84,8 +87,10 @@ def _parse_line(text: str, line: int, catalog: Catalog) -> tuple[dict[str, Any],
     if not isinstance(record, dict):
         raise ImportFormatError(f"line {line}: must be a JSON object as written by the export")
     client_id = _field(record, "client_id", str, line)
-    if not 1 <= len(client_id) <= MAX_CLIENT_ID:
-        raise ImportFormatError(f"line {line}: client_id must be 1-{MAX_CLIENT_ID} characters")
+    if not CLIENT_ID.fullmatch(client_id):
+        raise ImportFormatError(
+            f"line {line}: client_id must be 8-{MAX_CLIENT_ID} letters, digits, '-' or '_'"
+        )
     env_id = _field(record, "environment_id", str, line)
     description = _field(record, "description", str, line)
     task = catalog.task_by_text(env_id, description)

@@ -95,6 +95,10 @@ def _open_image(data: bytes, what: str, max_pixels: int) -> Image.Image:
     """Open an image after checking its pixel count from the header (no decompression bombs)."""
     try:
         image = Image.open(io.BytesIO(data))
+    except Image.DecompressionBombError:  # Pillow refuses above 2 x MAX_IMAGE_PIXELS itself
+        raise IdentifyError(
+            f"{what} declares far too many pixels; at most {max_pixels} pixels are accepted"
+        ) from None
     except (UnidentifiedImageError, OSError):
         raise IdentifyError(f"{what} cannot be decoded; send a PNG or JPEG") from None
     if image.format not in ("PNG", "JPEG"):

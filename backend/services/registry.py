@@ -6,13 +6,18 @@ in the middle of a request never mixes two models, and the response names the ve
 
 from __future__ import annotations
 
+import logging
 import threading
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from sqlalchemy.orm import Session, sessionmaker
 
-from annotation_db.queries import active_model_version
-from backend.identification.model import IdentificationModel
+from annotation_db.models import ModelVersion
+from annotation_db.queries import active_model_version, all_model_versions
+from backend.identification.model import IdentificationModel, ModelFileError
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -29,6 +34,7 @@ class ModelRegistry:
     def __init__(self) -> None:
         self._current: ServedModel | None = None
         self._swap_lock = threading.Lock()
+        self._refused: set[str] = set()
 
     @property
     def current(self) -> ServedModel | None:
@@ -47,16 +53,60 @@ class ModelRegistry:
             previous, self._current = self._current, served
         return previous
 
-    def load_active(self, factory: sessionmaker[Session]) -> bool:
+    def load_active(
+        self, factory: sessionmaker[Session], say: Callable[[str], None] | None = None
+    ) -> bool:
         """Serve the store's active version if it differs from the current one; True if swapped.
 
-        Lets every replica pick up a model another one trained, without a restart.
+        Lets every replica pick up a model another one trained, without a restart. A version
+        whose JSON fails verification (corrupted or tampered) is refused and never served: while
+        a model serves, it stays and :class:`ModelFileError` is raised (once per version); with
+        none yet (start-up), the newest intact version serves and ``say`` tells which.
         """
         with factory() as session:
             row = active_model_version(session)
-            if row is None or row.version == self.version:
+            if row is None or row.version == self.version or row.version in self._refused:
                 return False
-            model = IdentificationModel.from_dict(row.parameters)
-            version = row.version
-        self.swap(ServedModel(version, model))
+            try:
+                served: ServedModel | None = self._verified(row)
+            except ModelFileError as exc:
+                self._report(row.version, exc, say)
+                if self._current is not None:
+                    raise
+                served = self._newest_intact(all_model_versions(session), say)
+        if served is None:
+            return False
+        self.swap(served)
         return True
+
+    def _verified(self, row: ModelVersion) -> ServedModel:
+        try:
+            return ServedModel(row.version, IdentificationModel.from_dict(row.parameters))
+        except ModelFileError:
+            self._refused.add(row.version)
+            raise
+        except (TypeError, KeyError, ValueError) as exc:
+            self._refused.add(row.version)
+            raise ModelFileError(f"model version {row.version} is malformed: {exc}") from None
+
+    def _report(self, version: str, exc: Exception, say: Callable[[str], None] | None) -> None:
+        message = f"model version {version} in the store is refused: {exc}"
+        log.error(message)
+        if say is not None:
+            say(message)
+
+    def _newest_intact(
+        self, rows: Sequence[ModelVersion], say: Callable[[str], None] | None
+    ) -> ServedModel | None:
+        for row in rows:  # newest first
+            if row.version in self._refused:
+                continue
+            try:
+                served = self._verified(row)
+            except ModelFileError as exc:
+                self._report(row.version, exc, say)
+                continue
+            if say is not None:
+                say(f"serving the newest intact version {row.version} instead")
+            return served
+        return None

@@ -187,3 +187,39 @@ def test_a_running_job_of_a_dead_server_is_failed(services: Services) -> None:
     assert services.retrainer.fail_interrupted_jobs(stale_after=0) == 1
     failed = services.retrainer.job(job_id)
     assert failed is not None and failed.state == "failed" and "interrupted" in failed.message
+
+
+def test_a_tampered_active_version_is_refused_and_the_newest_intact_one_serves(
+    services: Services, tmp_path: Path
+) -> None:
+    from sqlalchemy import select, update
+
+    from annotation_db.models import ModelVersion
+    from annotation_db.session import transaction
+    from backend.identification.model import ModelFileError
+
+    intact = services.registry.version
+    first = services.retrainer.submit(include_synthetic=True)
+    assert services.retrainer.wait_idle(60)
+    newest = services.retrainer.job(first)
+    assert newest is not None and newest.model_version is not None
+    with transaction(services.factory) as session:  # tamper with the active version's numbers
+        query = select(ModelVersion).where(ModelVersion.version == newest.model_version)
+        row = session.scalars(query).one()
+        parameters = dict(row.parameters)
+        symbol = next(iter(parameters["coef"]))
+        parameters["coef"] = {**parameters["coef"], symbol: [9.0] * len(parameters["coef"][symbol])}
+        session.execute(
+            update(ModelVersion).where(ModelVersion.id == row.id).values(parameters=parameters)
+        )
+    fresh = ModelRegistry()
+    said: list[str] = []
+    assert fresh.load_active(services.factory, said.append)
+    assert fresh.version == intact  # the newest intact version
+    assert any(newest.model_version in line and "refused" in line for line in said)
+    serving = ModelRegistry()
+    serving.swap(ServedModel("serving", services.registry.current.model))  # type: ignore[union-attr]
+    with pytest.raises(ModelFileError):
+        serving.load_active(services.factory)
+    assert serving.version == "serving"
+    assert not serving.load_active(services.factory)  # refused once, then left alone

@@ -178,3 +178,18 @@ def test_bad_import_line_stores_nothing(
     assert response.json()["detail"].startswith("line 2:")
     with services.factory() as session:
         assert session.scalar(select(func.count()).select_from(Selection)) == before
+
+
+def test_import_refuses_client_ids_the_api_refuses(
+    client: TestClient, admin: dict[str, str], services: Services
+) -> None:
+    line = json.loads(_export(client, admin, "jsonl").splitlines()[0])
+    with services.factory() as session:
+        before = session.scalar(select(func.count()).select_from(Selection))
+    for client_id in ("x'; DROP TABLE selections; --", "short", "a" * 65):
+        body = json.dumps(line | {"client_id": client_id})
+        response = client.post("/api/admin/import", headers=admin, content=body)
+        assert response.status_code == 422
+        assert "client_id must be" in response.json()["detail"]
+    with services.factory() as session:
+        assert session.scalar(select(func.count()).select_from(Selection)) == before

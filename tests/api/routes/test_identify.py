@@ -152,3 +152,24 @@ def test_scene_is_rendered_and_its_blocks_identified(client: TestClient) -> None
     objects = response.json()["objects"]
     assert sorted(o["id"] for o in objects) == ["b", "g", "r"]
     assert max(objects, key=lambda o: o["probability"])["id"] == "g"
+
+
+def _png_declaring(width: int, height: int) -> bytes:
+    """A PNG whose header claims ``width`` x ``height`` pixels (and holds no image data)."""
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        crc = zlib.crc32(kind + data) & 0xFFFFFFFF
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", crc)
+
+    header = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IEND", b"")
+
+
+def test_png_declaring_billions_of_pixels_is_422(client: TestClient) -> None:
+    for side in (50_000, 2**31 - 1):
+        image = base64.b64encode(_png_declaring(side, side)).decode()
+        response = client.post("/identify", json={"description": "left", "image": image})
+        assert response.status_code == 422
+        assert "pixels are accepted" in response.json()["detail"]
