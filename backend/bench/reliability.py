@@ -9,6 +9,7 @@ temporary data directory seeded from the small fixture, and checks the SQLite fi
 from __future__ import annotations
 
 import asyncio
+import json
 import os
 import random
 import secrets
@@ -152,6 +153,58 @@ class LiveServer:
         return {"Authorization": f"Bearer {self.admin_token}"}
 
 
+class RawConnection:
+    """One keep-alive HTTP/1.1 connection on asyncio streams.
+
+    The load generator: httpx's async pool manages about 50 requests/s here at 50 connections
+    (wrk: 2,400/s against the same server), so it would measure itself, not the server.
+    """
+
+    def __init__(self, url: str) -> None:
+        self.port = int(url.rsplit(":", 1)[1])
+        self._reader: asyncio.StreamReader | None = None
+        self._writer: asyncio.StreamWriter | None = None
+
+    async def request(
+        self, method: str, path: str, payload: Any = None, headers: dict[str, str] | None = None
+    ) -> tuple[int, bytes]:
+        """Status and body; ConnectionError if the server is gone."""
+        body = json.dumps(payload).encode() if payload is not None else b""
+        lines = [f"{method} {path} HTTP/1.1", "Host: 127.0.0.1",
+                 "Content-Type: application/json", f"Content-Length: {len(body)}"]
+        lines += [f"{k}: {v}" for k, v in (headers or {}).items()]
+        try:
+            if self._writer is None:
+                self._reader, self._writer = await asyncio.open_connection("127.0.0.1", self.port)
+            assert self._reader is not None
+            self._writer.write(("\r\n".join(lines) + "\r\n\r\n").encode() + body)
+            await self._writer.drain()
+            status_line = await self._reader.readline()
+            if not status_line:
+                raise ConnectionError("the server closed the connection")
+            status = int(status_line.split()[1])
+            length, close = 0, False
+            while (line := await self._reader.readline()) not in (b"\r\n", b""):
+                name, _, value = line.decode("latin-1").partition(":")
+                if name.strip().lower() == "content-length":
+                    length = int(value)
+                elif name.strip().lower() == "connection":
+                    close = value.strip().lower() == "close"
+            data = await self._reader.readexactly(length)
+        except (OSError, EOFError, ValueError, IndexError) as exc:
+            self.close()
+            raise ConnectionError(str(exc)) from exc
+        if close:
+            self.close()
+        return status, data
+
+    def close(self) -> None:
+        """Drop the connection (the next request opens a new one)."""
+        if self._writer is not None:
+            self._writer.close()
+        self._reader = self._writer = None
+
+
 @dataclass
 class Player:
     """A simulated player: token, the task they answer, and its objects."""
@@ -211,37 +264,33 @@ def make_players(url: str, n: int) -> list[Player]:
     return players
 
 
-async def _play(
-    client: httpx.AsyncClient, player: Player, deadline: float, log: SubmitLog, seed: int
-) -> None:
+async def _play(url: str, player: Player, deadline: float, log: SubmitLog, seed: int) -> None:
     rng = random.Random(seed)
+    connection = RawConnection(url)
     while time.monotonic() < deadline:
         client_id = uuid.uuid4().hex
         body = player.body(client_id, rng)
         log.unacknowledged[client_id] = (player, body)
         start = time.perf_counter()
         try:
-            response = await client.post("/api/selections", json=body, headers=player.headers())
-        except httpx.TransportError:
+            status, _ = await connection.request("POST", "/api/selections", body, player.headers())
+        except ConnectionError:
             return  # the server went away; this submit stays unacknowledged
-        log.statuses[response.status_code] += 1
-        if response.status_code in (200, 201):
+        log.statuses[status] += 1
+        if status in (200, 201):
             log.latencies.append(time.perf_counter() - start)
             log.acknowledged.add(client_id)
             del log.unacknowledged[client_id]
-        elif response.status_code < 500:
+        elif status < 500:
             del log.unacknowledged[client_id]  # refused: nothing was to be stored
+    connection.close()
 
 
 async def _submit_load(url: str, players: list[Player], seconds: float, log: SubmitLog) -> None:
-    limits = httpx.Limits(max_connections=len(players), max_keepalive_connections=len(players))
-    async with httpx.AsyncClient(base_url=url, timeout=30, limits=limits) as client:
-        deadline = time.monotonic() + seconds
-        start = time.monotonic()
-        await asyncio.gather(
-            *(_play(client, p, deadline, log, i) for i, p in enumerate(players))
-        )
-        log.elapsed += time.monotonic() - start
+    deadline = time.monotonic() + seconds
+    start = time.monotonic()
+    await asyncio.gather(*(_play(url, p, deadline, log, i) for i, p in enumerate(players)))
+    log.elapsed += time.monotonic() - start
 
 
 def submit_load(url: str, players: list[Player], seconds: float, log: SubmitLog | None = None
@@ -376,24 +425,26 @@ class SwapLog:
 
 
 async def _identify_client(
-    client: httpx.AsyncClient, deadline: float, log: SwapLog, environment_id: str, text: str
+    url: str, deadline: float, log: SwapLog, environment_id: str, text: str
 ) -> None:
     body = {"description": text, "environment_id": environment_id}
+    connection = RawConnection(url)
     while time.monotonic() < deadline:
         start = time.perf_counter()
         try:
-            response = await client.post("/identify", json=body)
-        except httpx.HTTPError as exc:
-            log.failed[type(exc).__name__] += 1
+            status, data = await connection.request("POST", "/identify", body)
+        except ConnectionError:
+            log.failed["connection"] += 1
             continue
-        if response.status_code != 200:
-            log.failed[str(response.status_code)] += 1
+        if status != 200:
+            log.failed[str(status)] += 1
             continue
-        version = response.json()["model_version"]
+        version = json.loads(data)["model_version"]
         log.ok += 1
         log.versions[version] += 1
         log.answers.append((version, time.time()))
         log.latencies.append(time.perf_counter() - start)
+    connection.close()
 
 
 async def _retrain_loop(client: httpx.AsyncClient, server: LiveServer, deadline: float,
@@ -416,13 +467,13 @@ def swap_under_load(server: LiveServer, clients: int, seconds: float) -> SwapLog
     log = SwapLog()
 
     async def main() -> None:
-        limits = httpx.Limits(max_connections=clients + 2)
-        async with httpx.AsyncClient(base_url=server.url, timeout=30, limits=limits) as client:
+        async with httpx.AsyncClient(base_url=server.url, timeout=30) as client:
             deadline = time.monotonic() + seconds
             start = time.monotonic()
             await asyncio.gather(
                 _retrain_loop(client, server, deadline, log),
-                *(_identify_client(client, deadline, log, env, "left") for _ in range(clients)),
+                *(_identify_client(server.url, deadline, log, env, "left")
+                  for _ in range(clients)),
             )
             log.elapsed = time.monotonic() - start
 

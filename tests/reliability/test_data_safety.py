@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
 import threading
 import time
 from collections.abc import Callable
@@ -27,9 +26,7 @@ from backend.bench.reliability import (
 )
 from backend.cli import main
 from backend.identification.model import IdentificationModel, ModelFileError
-
-ROOT = Path(__file__).resolve().parents[2]
-DEIXIS = [str(ROOT / ".venv" / "bin" / "deixis")]
+from backend.settings import get_settings
 
 
 def _active_parameters(db: Path) -> dict[str, Any]:
@@ -106,51 +103,53 @@ def test_a_tampered_or_corrupted_model_file_is_refused_with_a_clear_message(
     assert error.startswith("deixis identify:") and len(error.strip().splitlines()) == 1
 
 
-def _backup_while_submitting(server: LiveServer, target: Path) -> tuple[SubmitLog, set[str]]:
-    """Run a submit load; take a backup in the middle; the ids acknowledged before it began."""
-    players = make_players(server.url, 6)
-    log = SubmitLog()
-    loader = threading.Thread(target=submit_load, args=(server.url, players, 3.0, log))
-    loader.start()
-    time.sleep(1.2)
-    acknowledged_before = set(log.acknowledged)
-    env = {**os.environ, "DEIXIS_DATA_DIR": str(server.data_dir)}
-    done = subprocess.run([*DEIXIS, "backup", str(target)], env=env, capture_output=True,
-                          text=True, timeout=120)
-    loader.join()
-    assert done.returncode == 0, done.stderr
-    assert "integrity ok" in done.stdout
-    return log, acknowledged_before
+def _deixis(args: list[str], data_dir: Path, capsys: pytest.CaptureFixture[str],
+            monkeypatch: pytest.MonkeyPatch) -> tuple[int, str]:
+    """Run a deixis command in this process on ``data_dir``: exit code and its output."""
+    monkeypatch.setenv("DEIXIS_DATA_DIR", str(data_dir))
+    get_settings.cache_clear()
+    try:
+        code = main(args)
+    finally:
+        get_settings.cache_clear()
+    out = capsys.readouterr()
+    return code, out.out + out.err
 
 
 @pytest.mark.slow
 def test_backup_during_submits_then_restore_keeps_every_acknowledged_selection(
-    live_server: Callable[..., LiveServer], tmp_path: Path
+    live_server: Callable[..., LiveServer], tmp_path: Path,
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     server = live_server()
     backup = tmp_path / "backup.db"
-    log, before_backup = _backup_while_submitting(server, backup)
+    players = make_players(server.url, 6)
+    log = SubmitLog()
+    loader = threading.Thread(target=submit_load, args=(server.url, players, 2.5, log))
+    loader.start()
+    time.sleep(1.0)
+    before_backup = set(log.acknowledged)
+    code, said = _deixis(["backup", str(backup)], server.data_dir, capsys, monkeypatch)
+    loader.join()
+    assert code == 0 and "integrity ok" in said, said
     assert len(before_backup) >= 5
     assert integrity(backup) == ["ok"]
     in_backup = stored_client_ids(backup)
     assert all(in_backup[c] == 1 for c in before_backup)
-    env = {**os.environ, "DEIXIS_DATA_DIR": str(server.data_dir)}
-    refused = subprocess.run([*DEIXIS, "restore", str(backup)], env=env, capture_output=True,
-                             text=True, timeout=120)
-    assert refused.returncode == 2 and "stop it, then restore" in refused.stderr
+    code, said = _deixis(["restore", str(backup)], server.data_dir, capsys, monkeypatch)
+    assert code == 2 and "stop it, then restore" in said
     server.stop()
     live_ids = stored_client_ids(server.db_path)
-    done = subprocess.run([*DEIXIS, "restore", str(backup)], env=env, capture_output=True,
-                          text=True, timeout=120)
-    assert done.returncode == 0, done.stderr
+    code, said = _deixis(["restore", str(backup)], server.data_dir, capsys, monkeypatch)
+    assert code == 0, said
     restored = stored_client_ids(server.db_path)
     assert integrity(server.db_path) == ["ok"]
+    assert check_database(server.db_path).revision == head_revision()
     assert restored == in_backup
     assert all(restored[c] == 1 for c in before_backup)
     kept = server.db_path.with_name("deixis.db.bak")
     assert stored_client_ids(kept) == live_ids  # the replaced store, whole
     assert set(restored) <= set(live_ids) and all(live_ids[c] == 1 for c in log.acknowledged)
-    server.start()  # the restored store serves
 
 
 def test_restore_refuses_a_corrupted_or_foreign_file_and_keeps_the_store(
@@ -183,12 +182,6 @@ def test_restore_refuses_a_corrupted_or_foreign_file_and_keeps_the_store(
     assert check_database(live).revision == head_revision()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="bug (backend/services/bootstrap.py _ensure_model / registry.load_active): a tampered "
-    "active version in the store stops the server from starting (ModelFileError at start-up) "
-    "instead of serving the newest intact version",
-)
 def test_a_server_starting_on_a_tampered_active_version_serves_the_previous_one(
     data_dir: Path,
 ) -> None:

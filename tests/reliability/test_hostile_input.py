@@ -96,11 +96,6 @@ def test_images_that_are_not_images_or_are_bombs_are_422(
     assert counts() == before
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="bug (backend/services/identify.py _open_image): Pillow's Image.open raises "
-    "DecompressionBombError (not an OSError) above 2 x 89 Mpx, before the pixel check: 500",
-)
 @pytest.mark.parametrize("side", [50_000, 2**31 - 1])
 def test_pngs_declaring_billions_of_pixels_are_422(
     client: TestClient, counts: Callable[[], dict[str, int]], side: int
@@ -244,11 +239,6 @@ def test_import_of_hostile_lines_stores_nothing(
     assert counts() == before
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="bug (backend/services/exchange.py _parse_line): import takes any 1-64 character "
-    "client_id, while POST /api/selections allows only [A-Za-z0-9_-]",
-)
 def test_import_refuses_client_ids_the_api_refuses(
     client: TestClient, admin: dict[str, str], counts: Callable[[], dict[str, int]]
 ) -> None:
