@@ -512,7 +512,9 @@ class Objective:
         """log q for every row (per-pair log-softmax of the scores)."""
         d = self.design
         phi = self._with_relations(d, beta) if self._live_relations else d.phi
-        scores = phi @ beta
+        # Relation parameters beyond the design's columns have no effect on pairs that use no
+        # relation (e.g. a held-out fold without relational descriptions).
+        scores = phi @ beta[: phi.shape[1]]
         if scores.size == 0:
             return scores
         shifted = scores - np.maximum.reduceat(scores, self._starts)[d.row_pair]
