@@ -27,15 +27,20 @@ answers are :class:`~backend.identification.dataset.Identification` records mark
 
 from __future__ import annotations
 
+import dataclasses
 import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-from backend.identification.dataset import Identification
+from backend.identification.dataset import Dataset, Identification
+from backend.identification.environment import RAW_2D_FEATURES, RAW_3D_FEATURES, Environment
+from backend.identification.features import raw_features_2d
 from sim.descriptions import (
     COLOUR_SYMBOLS,
+    RELATIONS,
     SYMBOLS,
     Description,
     Interpretation,
@@ -43,10 +48,14 @@ from sim.descriptions import (
     colour_degrees,
     degrees_from_ranks,
     load_descriptions,
+    load_relational_descriptions,
     ranks_from_measures,
+    relation_degrees,
+    relational_scene_paths,
+    relational_scores,
     scene_measures,
 )
-from sim.scene import Scene, load_scene, paper_scene_paths
+from sim.scene import Block, Scene, load_scene, paper_scene_paths
 
 CROWD_SEED = 10
 N_ANNOTATORS = 10
@@ -146,13 +155,26 @@ def annotate(
             f"the simulated crowd does not know symbol(s) {unknown}; it reads {', '.join(SYMBOLS)}"
         )
     view = scene if isinstance(scene, SceneView) else scene_view(scene)
+    return _select(annotator, view, _word_scores(annotator, view, symbols, rng), rng)
+
+
+def _word_scores(
+    annotator: Annotator, view: SceneView, symbols: Sequence[str], rng: np.random.Generator
+) -> np.ndarray:
+    """How well each block fits the words as this annotator reads them in this look."""
     words = _read_symbols(annotator, symbols, rng)
     context = _context(view, words, annotator)
     ranks = ranks_from_measures(view.measures, context, annotator.reading.image_reliance)
     jitter = rng.normal(0.0, annotator.perception_noise, (len(ranks), len(view.block_ids)))
     noisy = {k: np.clip(v + e, 0.0, 1.0) for (k, v), e in zip(ranks.items(), jitter, strict=True)}
     degrees = degrees_from_ranks(noisy, view.colours, annotator.reading)
-    scores = np.prod(degrees[[SYMBOLS.index(s) for s in words]], axis=0)
+    return np.prod(degrees[[SYMBOLS.index(s) for s in words]], axis=0)
+
+
+def _select(
+    annotator: Annotator, view: SceneView, scores: np.ndarray, rng: np.random.Generator
+) -> tuple[str, ...]:
+    """The blocks this annotator clicks for ``scores`` (never none)."""
     chosen = np.nonzero(scores >= annotator.selection_ratio * scores.max())[0]
     if chosen.size > 1 and rng.random() < annotator.single_pick_rate:
         chosen = np.array([int(np.argmax(scores))])
@@ -225,11 +247,150 @@ def agreement_summary(
     }
 
 
-if __name__ == "__main__":
-    _descriptions = load_descriptions()
-    _answers = crowd_identifications(descriptions=_descriptions)
-    print(f"{len(_answers)} synthetic identifications by {N_ANNOTATORS} simulated annotators")
+# ----------------------------------------------------------------------------- relations
+
+#: Metres of position jitter per unit of an annotator's rank noise (0.25-1.5 cm per look).
+RELATION_POSITION_NOISE = 0.25
+
+
+def annotate_relational(
+    annotator: Annotator,
+    scene: Scene,
+    words: Sequence[str],
+    rng: np.random.Generator,
+    view: SceneView | None = None,
+) -> tuple[str, ...]:
+    """The block ids one annotator selects for ``referent relation landmark`` (never empty).
+
+    The annotator reads the landmark and referent words as in :func:`annotate` (its own
+    thresholds, noise and slips), judges the relation on the table with its positions jittered,
+    and weighs each block by the relation to the plausible landmarks (:func:`relational_scores`).
+    """
+    at = [i for i, w in enumerate(words) if w in RELATIONS]
+    if len(at) != 1 or at[0] == len(words) - 1:
+        raise ValueError(f"{' '.join(words)!r}: give referent words, one relation, landmark words")
+    referent, relation, landmark = tuple(words[: at[0]]), words[at[0]], tuple(words[at[0] + 1 :])
+    unknown = [s for s in (*referent, *landmark) if s not in SYMBOLS]
+    if unknown:
+        raise ValueError(f"the simulated crowd does not know symbol(s) {unknown}")
+    view = view if view is not None else scene_view(scene)
+    sigma = annotator.perception_noise * RELATION_POSITION_NOISE
+    noise = rng.normal(0.0, sigma, (len(scene.blocks), 2))
+    degrees = relation_degrees(scene, relation, noise)
+
+    def word_scores(symbols: tuple[str, ...]) -> np.ndarray:
+        return _word_scores(annotator, view, symbols, rng)
+
+    scores = relational_scores(word_scores, degrees, referent, landmark)
+    return _select(annotator, view, scores, rng)
+
+
+def relational_scenes() -> dict[str, Scene]:
+    """The relational scenes (``sim/scenes/relational``) by name."""
+    scenes = (load_scene(p) for p in relational_scene_paths())
+    return {s.name or "": s for s in scenes}
+
+
+def relational_crowd_identifications(
+    scenes: Mapping[str, Scene] | None = None,
+    descriptions: Mapping[str, Sequence[Description]] | None = None,
+    seed: int = CROWD_SEED,
+    n_annotators: int = N_ANNOTATORS,
+) -> list[Identification]:
+    """Every annotator's answer to every relational description (synthetic)."""
+    scenes = relational_scenes() if scenes is None else scenes
+    descriptions = load_relational_descriptions() if descriptions is None else descriptions
+    crowd = make_crowd(n_annotators, seed)
+    out = []
+    for name, items in descriptions.items():
+        scene = scenes[name]
+        view = scene_view(scene)
+        for d in items:
+            for annotator in crowd:
+                rng = _answer_rng(seed, d.id, annotator.id)
+                selected = annotate_relational(annotator, scene, d.symbols, rng, view)
+                out.append(Identification(name, d.symbols, selected, annotator.id, synthetic=True))
+    return out
+
+
+def relational_environment(scene: Scene) -> Environment:
+    """The environment of a relational scene, seen by the head camera.
+
+    The 2D features come from the rendered image with the renderer's masks and the 3D ones
+    from the ground truth (table frame): the block extraction merges a block standing on
+    another into its support, so stacks are not yet perceived (``docs/relations.md``).
+    """
+    from sim.camera import HEAD_CAMERA, render
+    from sim.world import build_scene, physics_client
+
+    with physics_client() as client:
+        bodies = build_scene(client, scene)
+        frame = render(client, HEAD_CAMERA)
+    masks = [frame.segmentation == bodies[b.id] for b in scene.blocks]
+    visible = [i for i, m in enumerate(masks) if m.sum() >= 20]
+    features_2d = raw_features_2d(frame.rgb, [masks[i] for i in visible])
+    features_3d = np.array([_ground_truth_3d(scene, scene.blocks[i]) for i in visible])
+    return Environment(
+        name=scene.name or "scene",
+        object_ids=tuple(scene.blocks[i].id for i in visible),
+        features=np.hstack([features_2d, features_3d]),
+        feature_names=RAW_2D_FEATURES + RAW_3D_FEATURES,
+        category=scene.category,
+    )
+
+
+def _ground_truth_3d(scene: Scene, block: Block) -> list[float]:
+    """height_3d, extent_long, extent_short, volume, centroid x/y/z of a block (table frame)."""
+    base = scene.base_height(block.id)
+    top = base + block.size[2]
+    long_side, short_side = max(block.size[:2]), min(block.size[:2])
+    return [top, long_side, short_side, long_side * short_side * top,
+            block.position[0], block.position[1], (base + top) / 2]
+
+
+def relational_dataset(seed: int = CROWD_SEED) -> Dataset:
+    """The relational scenes' environments and the crowd's answers to their descriptions."""
+    scenes = relational_scenes()
+    environments = {n: relational_environment(s) for n, s in scenes.items()}
+    answers = []
+    for ident in relational_crowd_identifications(scenes, seed=seed):
+        present = set(environments[ident.environment].object_ids)
+        selected = tuple(o for o in ident.selected if o in present)
+        if selected:
+            answers.append(dataclasses.replace(ident, selected=selected))
+    return Dataset(environments, answers)
+
+
+def plain_and_relational_dataset(data_dir: Path | None = None) -> Dataset:
+    """The seed dataset (22 paper environments, plain descriptions) plus the relational one."""
+    from sim.seed import load_seed_dataset
+
+    plain = load_seed_dataset(data_dir, progress=False)
+    relational = relational_dataset()
+    return Dataset(
+        {**plain.environments, **relational.environments},
+        [*plain.identifications, *relational.identifications],
+    )
+
+
+def _print_agreement() -> None:
+    descriptions = load_descriptions()
+    answers = crowd_identifications(descriptions=descriptions)
+    print(f"{len(answers)} synthetic identifications by {N_ANNOTATORS} simulated annotators")
     print("category  modal agreement  intended selected  mean selected  single block  ceiling")
-    for _c, _s in agreement_summary(_answers, _descriptions).items():
-        print(f"{_c:>8}  {_s['modal_agreement']:>15.0%}  {_s['intended_selected']:>17.0%}  "
-              f"{_s['mean_selected']:>13.2f}  {_s['single_block']:>12.0%}  {_s['ceiling']:>7.1%}")
+    for c, row in agreement_summary(answers, descriptions).items():
+        print(f"{c:>8}  {row['modal_agreement']:>15.0%}  {row['intended_selected']:>17.0%}  "
+              f"{row['mean_selected']:>13.2f}  {row['single_block']:>12.0%}  "
+              f"{row['ceiling']:>7.1%}")
+
+
+if __name__ == "__main__":
+    import sys
+
+    if len(sys.argv) == 1:
+        _print_agreement()
+    elif len(sys.argv) == 2:
+        plain_and_relational_dataset().save(sys.argv[1])
+        print(f"wrote {sys.argv[1]} (seed + relational identifications)")
+    else:
+        sys.exit("usage: python -m sim.crowd [OUT.json]  (writes the seed + relational dataset)")

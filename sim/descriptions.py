@@ -36,6 +36,7 @@ from __future__ import annotations
 import itertools
 import json
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -172,19 +173,25 @@ def _project(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return (rel @ right) * scale, (rel @ up) * scale
 
 
-def _corners(block: Block) -> np.ndarray:
-    """The block's eight corners, shape (8, 3)."""
+def _corners(block: Block, base: float = 0.0) -> np.ndarray:
+    """The block's eight corners, shape (8, 3) (``base``: height of its bottom face)."""
     footprint = block.footprint()
-    return np.vstack([np.column_stack([footprint, np.full(4, z)]) for z in (0.0, block.size[2])])
+    return np.vstack(
+        [np.column_stack([footprint, np.full(4, z)]) for z in (base, base + block.size[2])]
+    )
 
 
 def scene_measures(scene: Scene) -> dict[str, np.ndarray]:
     """Each block's ground-truth measures, one array per measure: where its centre appears from
     the head camera (x, y); its real height, size and slenderness (log width across the view -
     half log height) and the same as they look in the view (``seen``; logs)."""
-    centres = np.array([[*b.position, b.size[2] / 2] for b in scene.blocks])
+    base = [scene.base_height(b.id) for b in scene.blocks]  # 0 unless stacked
+    centres = np.array(
+        [[*b.position, z + b.size[2] / 2] for b, z in zip(scene.blocks, base, strict=True)]
+    )
     x, y = _project(centres)
-    across, up = _project(np.stack([_corners(b) for b in scene.blocks]))  # (n_blocks, 8)
+    corners = np.stack([_corners(b, z) for b, z in zip(scene.blocks, base, strict=True)])
+    across, up = _project(corners)  # (n_blocks, 8)
     seen_width, seen_height = np.ptp(across, axis=1), np.ptp(up, axis=1)
     sides = np.array([b.size for b in scene.blocks])
     across_x = np.stack([b.footprint()[:, 0] for b in scene.blocks])  # width across the view
@@ -520,5 +527,169 @@ def write_descriptions(path: Path = DESCRIPTIONS_PATH, seed: int = DESCRIPTION_S
     return path
 
 
+# ----------------------------------------------------------------------------- relations
+
+RELATIONAL_DESCRIPTIONS_PATH = Path(__file__).with_name("data") / "relational_descriptions.json"
+RELATIONAL_SCENES_DIR = Path(__file__).with_name("scenes") / "relational"
+RELATIONS = ("next_to", "left_of", "right_of", "behind", "in_front_of", "on")
+NEAR = 0.17  # metres between centres: farther than this, nobody says "next to" or "left of"
+NEXT_TO_RATIO = 1.4  # "next to" l: l is at most this factor farther than o's nearest block
+SIDE_MARGIN = 0.03  # metres: the least offset that counts as "left of" / "behind"
+RELATIONAL_PER_TARGET = 2
+
+
+def relational_scene_paths() -> list[Path]:
+    """The relational scenes (``sim/scenes/relational/r*.json``), in name order."""
+    return sorted(RELATIONAL_SCENES_DIR.glob("r*.json"))
+
+
+def relation_degrees(
+    scene: Scene, relation: str, noise: np.ndarray | None = None, softness: float = 0.01
+) -> np.ndarray:
+    """D[o, l]: how much "o <relation> l" holds in ``scene``'s ground truth (0 on the diagonal).
+
+    Positions are the blocks' centres on the table (metres; +y points away from the camera, so
+    "behind" is larger y); ``noise`` (n_blocks, 2) jitters them, as one look of an annotator.
+    ``on`` holds for a block standing on another (the scene's ``on`` field).
+    """
+    n = len(scene.blocks)
+    xy = np.array([b.position for b in scene.blocks], dtype=float)
+    if noise is not None:
+        xy = xy + noise
+    if relation == "on":
+        ids = scene.block_ids
+        out = np.full((n, n), MIN_DEGREE)
+        for i, b in enumerate(scene.blocks):
+            if b.on is not None:
+                out[i, ids.index(b.on)] = 1.0
+        return out
+    with np.errstate(over="ignore"):  # far pairs saturate the sigmoids at 0
+        return _planar_degrees(scene, relation, xy, softness)
+
+
+def _planar_degrees(scene: Scene, relation: str, xy: np.ndarray, softness: float) -> np.ndarray:
+    """:func:`relation_degrees` of the relations between blocks side by side on the table."""
+    dx, dy = xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1]
+    d = np.hypot(dx, dy)
+    np.fill_diagonal(d, 1e3)  # no block is near itself
+    stacked = np.array([[a.on == b.id or b.on == a.id for b in scene.blocks] for a in scene.blocks])
+    near = _sigmoid((NEAR - d) / (2 * softness))
+    if relation == "next_to":
+        nearest = d.min(axis=1, keepdims=True)
+        out = near * _sigmoid((NEXT_TO_RATIO - d / np.maximum(nearest, 1e-6)) / 0.1)
+    elif relation in ("left_of", "right_of", "behind", "in_front_of"):
+        offset = {"left_of": -dx, "right_of": dx, "behind": dy, "in_front_of": -dy}[relation]
+        across = np.abs(dy if relation in ("left_of", "right_of") else dx)
+        out = near * _sigmoid((offset - SIDE_MARGIN) / softness) * _sigmoid(
+            (np.abs(offset) - across) / (2 * softness)
+        )
+    else:
+        raise ValueError(f"unknown relation {relation!r}; known: {', '.join(RELATIONS)}")
+    out = np.where(stacked, MIN_DEGREE, out)
+    np.fill_diagonal(out, 0.0)
+    return np.clip(out, 0.0, 1.0)
+
+
+def relational_scores(
+    word_scores: Callable[[tuple[str, ...]], np.ndarray],
+    degrees: np.ndarray,
+    referent: tuple[str, ...],
+    landmark: tuple[str, ...],
+) -> np.ndarray:
+    """Each block's fit to ``referent relation landmark``: its fit to the referent words times
+    the relation's degree to the best-fitting plausible landmark (``word_scores`` reads words)."""
+    lm = word_scores(landmark)
+    plausible = lm >= PLAUSIBLE_RATIO * lm.max()
+    relation = (degrees * np.where(plausible, lm / lm.max(), 0.0)[None, :]).max(axis=1)
+    ref = word_scores(referent) if referent else np.ones(len(lm))
+    return ref * np.maximum(relation, MIN_DEGREE)
+
+
+def _shortest_unique_plain(degrees: np.ndarray, sets: list[tuple[str, ...]]) -> dict[int, int]:
+    """Per block: the length of its shortest description that singles it out (if any)."""
+    out: dict[int, int] = {}
+    for c in classify_candidates(degrees, sets):
+        if c.kind == "minimal":
+            out[c.block] = min(out.get(c.block, 99), len(c.symbols))
+    return out
+
+
+def generate_relational_descriptions(scene: Scene) -> list[Description]:
+    """Relational descriptions of ``scene`` from its ground truth: for each block, the shortest
+    ``[colour] relation landmark-words`` (1-2 landmark words) under which the describer's
+    reading singles the block out, up to :data:`RELATIONAL_PER_TARGET` per block."""
+    degrees = symbol_degrees(scene)
+    sets = candidate_symbol_sets(2)
+
+    def word_scores(words: tuple[str, ...]) -> np.ndarray:
+        return description_scores(degrees, words)
+
+    name = scene.name or "scene"
+    out: list[Description] = []
+    for t, block in enumerate(scene.blocks):
+        found: list[tuple[int, tuple[str, ...]]] = []
+        for relation in RELATIONS:
+            rel = relation_degrees(scene, relation)
+            for referent in ((), (block_colour_name(block),)):
+                if referent and referent[0] not in COLOUR_SYMBOLS:
+                    continue
+                for landmark in sets:
+                    lm = word_scores(landmark)
+                    if lm.max() < 0.5 or _plausible(lm).sum() != 1:
+                        continue  # the describer names one definite landmark
+                    scores = relational_scores(word_scores, rel, referent, landmark)
+                    if np.flatnonzero(_plausible(scores)).tolist() == [t] and rel[t].max() >= 0.5:
+                        found.append((len(referent) + 1 + len(landmark),
+                                      (*referent, relation, *landmark)))
+        for _, words in sorted(found)[:RELATIONAL_PER_TARGET]:
+            out.append(Description(f"{name}-r{len(out):02d}", name, words, block.id))
+    return out
+
+
+def relational_report(scene: Scene, descriptions: list[Description]) -> dict[str, int]:
+    """How many blocks have a relational description, and for how many it is shorter than
+    (or as short as) the shortest plain description that singles the block out."""
+    plain = _shortest_unique_plain(symbol_degrees(scene), candidate_symbol_sets())
+    best: dict[str, int] = {}
+    for d in descriptions:
+        best[d.intended] = min(best.get(d.intended, 99), len(d.symbols))
+    ids = scene.block_ids
+    return {
+        "blocks": len(ids),
+        "with_relational": len(best),
+        "no_plain_description": sum(1 for b in best if ids.index(b) not in plain),
+        "relational_shorter": sum(
+            1 for b, n in best.items() if ids.index(b) in plain and n < plain[ids.index(b)]
+        ),
+        "relational_as_short": sum(
+            1 for b, n in best.items() if ids.index(b) in plain and n == plain[ids.index(b)]
+        ),
+    }
+
+
+def write_relational_descriptions(path: Path = RELATIONAL_DESCRIPTIONS_PATH) -> Path:
+    """Regenerate the committed relational descriptions file (one record a line)."""
+    generated = {}
+    for scene_path in relational_scene_paths():
+        scene = load_scene(scene_path)
+        generated[scene.name or scene_path.stem] = generate_relational_descriptions(scene)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = descriptions_text(generated).replace('"seed": 2016', '"seed": null')
+    path.write_text(text.replace('"sim.descriptions"', '"sim.descriptions (relational)"'), "utf-8")
+    return path
+
+
+def load_relational_descriptions(
+    path: Path = RELATIONAL_DESCRIPTIONS_PATH,
+) -> dict[str, list[Description]]:
+    """The committed relational descriptions, validated against the lexicon."""
+    return load_descriptions(path)
+
+
 if __name__ == "__main__":
-    print(f"wrote {write_descriptions()}")
+    import sys
+
+    if sys.argv[1:] == ["--relational"]:
+        print(f"wrote {write_relational_descriptions()}")
+    else:
+        print(f"wrote {write_descriptions()}")

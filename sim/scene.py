@@ -59,6 +59,7 @@ class Block:
     yaw: float = 0.0
     color: str | None = None
     rgb: tuple[float, float, float] | None = None
+    on: str | None = None  # id of the block it stands on (None: on the table)
 
     @property
     def nominal_rgb(self) -> tuple[float, float, float]:
@@ -82,6 +83,8 @@ class Block:
         else:
             out["color"] = self.color
         out.update(size=list(self.size), position=list(self.position), yaw=self.yaw)
+        if self.on is not None:
+            out["on"] = self.on
         return out
 
 
@@ -99,6 +102,14 @@ class Scene:
             if b.id == block_id:
                 return b
         raise KeyError(block_id)
+
+    def base_height(self, block_id: str) -> float:
+        """Height of the block's bottom face above the table top (0 unless it is stacked), m."""
+        block = self.block(block_id)
+        if block.on is None:
+            return 0.0
+        support = self.block(block.on)
+        return self.base_height(support.id) + support.size[2]
 
     @property
     def block_ids(self) -> tuple[str, ...]:
@@ -140,7 +151,7 @@ def _parse_block(raw: Any, index: int, ws: Workspace) -> Block:
             f"got {block_id!r}"
         )
     name = f"block {block_id!r}"
-    known = {"id", "color", "rgb", "size", "position", "yaw"}
+    known = {"id", "color", "rgb", "size", "position", "yaw", "on"}
     unknown = sorted(set(raw) - known)
     if unknown:
         raise SceneError(
@@ -159,7 +170,10 @@ def _parse_block(raw: Any, index: int, ws: Workspace) -> Block:
             )
     position = _vector(raw["position"], 2, f"{name}: 'position'")
     yaw = _number(raw.get("yaw", 0.0), f"{name}: 'yaw'")
-    block = Block(block_id, size, position, yaw, color, rgb)  # type: ignore[arg-type]
+    on = raw.get("on")
+    if on is not None and (not isinstance(on, str) or not _ID.match(on)):
+        raise SceneError(f"{name}: 'on' must be the id of the block it stands on, got {on!r}")
+    block = Block(block_id, size, position, yaw, color, rgb, on)  # type: ignore[arg-type]
     corners = block.footprint()
     if np.any(np.abs(corners[:, 0]) > ws.half_x + 1e-9) or np.any(
         np.abs(corners[:, 1]) > ws.half_y + 1e-9
@@ -229,15 +243,48 @@ def parse_scene(data: Any, workspace: Workspace = WORKSPACE) -> Scene:
     return Scene(tuple(blocks), name, category)
 
 
+def _check_supports(blocks: list[Block]) -> None:
+    """A stacked block names an earlier block (so stacks have no cycles) and its footprint lies
+    inside that block's top face."""
+    earlier: dict[str, Block] = {}
+    for b in blocks:
+        if b.on is not None:
+            support = earlier.get(b.on)
+            if support is None:
+                raise SceneError(
+                    f"block {b.id!r}: 'on' names {b.on!r}, which is not a block listed before it; "
+                    "list the supporting block first"
+                )
+            if not _inside(b.footprint(), support):
+                raise SceneError(
+                    f"block {b.id!r}: its footprint is not inside the top of block {b.on!r}; "
+                    "move it or make it smaller"
+                )
+        earlier[b.id] = b
+
+
+def _inside(corners: np.ndarray, support: Block) -> bool:
+    """Whether every corner lies in ``support``'s footprint (in the support's own frame)."""
+    c, s = math.cos(math.radians(support.yaw)), math.sin(math.radians(support.yaw))
+    local = (corners - np.asarray(support.position)) @ np.array([[c, -s], [s, c]])
+    half = np.array(support.size[:2]) / 2 + 1e-9
+    return bool(np.all(np.abs(local) <= half))
+
+
 def _check_unique_and_apart(blocks: list[Block]) -> None:
     seen: set[str] = set()
     for b in blocks:
         if b.id in seen:
             raise SceneError(f"block {b.id!r}: the id is used twice")
         seen.add(b.id)
+    _check_supports(blocks)
     footprints = [b.footprint() for b in blocks]
     for i in range(len(blocks)):
         for j in range(i + 1, len(blocks)):
+            # Only blocks standing on the same surface can collide (a stacked block lies
+            # inside its support's top, checked above).
+            if blocks[i].on != blocks[j].on:
+                continue
             if _overlap(footprints[i], footprints[j]):
                 raise SceneError(f"block {blocks[j].id!r}: overlaps block {blocks[i].id!r}")
 

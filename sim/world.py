@@ -204,11 +204,12 @@ def block_mass(block: Block) -> float:
     return WOOD_DENSITY * sx * sy * sz
 
 
-def add_block(client: int, block: Block, seed: int = 0) -> int:
-    """Create one block resting on the table top (z = 0); returns its body id."""
+def add_block(client: int, block: Block, seed: int = 0, base_z: float = 0.0) -> int:
+    """Create one block resting on the table top (z = 0), or at ``base_z`` above it (stacked on
+    another block); returns its body id."""
     half = (block.size[0] / 2, block.size[1] / 2, block.size[2] / 2)
     orientation = p.getQuaternionFromEuler((0.0, 0.0, math.radians(block.yaw)))
-    position = (block.position[0], block.position[1], half[2])
+    position = (block.position[0], block.position[1], base_z + half[2])
     body = _box(client, half, position, block_rgb(block, seed), block_mass(block), orientation)
     p.changeDynamics(
         body,
@@ -227,7 +228,10 @@ def build_scene(
     """Create the floor, the table and the scene's blocks; returns block id -> body id."""
     build_floor(client, table)
     build_table(client, table)
-    return {block.id: add_block(client, block, seed) for block in scene.blocks}
+    return {
+        block.id: add_block(client, block, seed, scene.base_height(block.id))
+        for block in scene.blocks
+    }
 
 
 def block_pose(client: int, body: int) -> Pose:
