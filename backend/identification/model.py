@@ -908,7 +908,12 @@ class IdentificationModel:
 
     def _set_fitted(self, layout: FeatureLayout, lexicon: Lexicon, beta: np.ndarray) -> None:
         self.layout_ = layout
-        self.lexicon_ = lexicon
+        # The model reads the relations it has parameters for: any other relation word is an
+        # unknown symbol (a clear 422 at the API), not a silent no-op.
+        trained = layout.relation_layout.relations if layout.relation_layout is not None else ()
+        self.lexicon_ = dataclasses.replace(
+            lexicon, relations={r: g for r, g in lexicon.relations.items() if r in trained}
+        )
         self.coef_ = np.asarray(beta, dtype=np.float64)
         self.symbol_groups_ = dict(zip(layout.symbols, layout.symbol_groups, strict=True))
         rl = layout.relation_layout

@@ -235,8 +235,15 @@ def test_relational_model_round_trips_and_plain_models_refuse_relations(
         random_dataset(np.random.default_rng(1), 6, descriptions_per_environment=10, annotators=3)
     )
     assert plain.layout_.relation_layout is None and plain.coef_.size == 40
-    with pytest.raises(DescriptionError, match="no parameters for the relation 'on'"):
+    # A model reads only the relations it was trained on: others are unknown symbols.
+    assert plain.lexicon_.relations == {}
+    with pytest.raises(UnknownSymbolError, match="unknown symbol 'on'"):
         plain.predict_proba(env, "red on blue")
+    only_on = [i for i in dataset.identifications if "left_of" not in i.description]
+    partial = IdentificationModel().fit(Dataset(dataset.environments, only_on))
+    assert "on" in partial.lexicon_.relations and "left_of" not in partial.lexicon_.relations
+    with pytest.raises(UnknownSymbolError, match="relations: next_to, right_of"):
+        partial.predict_proba(env, "red left_of blue")
 
 
 def test_relational_dataset_round_trips_and_cross_validates(dataset, tmp_path) -> None:
