@@ -1031,7 +1031,11 @@ class IdentificationModel:
     def explain(
         self, environment: Environment, description: str | Sequence[str]
     ) -> dict[str, np.ndarray]:
-        """Each symbol's score contribution phi_s(o; E)^T beta_s per object, shape (n_objects,)."""
+        """Each symbol's score contribution phi_s(o; E)^T beta_s per object, shape (n_objects,).
+
+        A relational description adds the relation's term under the relation word, and 0 for
+        landmark words not also among the referent words (they act through the relation).
+        """
         self._check_fitted()
         structured = self.lexicon_.parse_description(description)
         feats = self.environment_features(environment)
@@ -1040,6 +1044,10 @@ class IdentificationModel:
             parts[structured.relation] = self._relation_scores(
                 environment, structured.relation, structured.landmark
             )
+            # Landmark words act through the relation term; they get an entry (0) so every
+            # word of the description has one.
+            for s in structured.landmark:
+                parts.setdefault(s, np.zeros(environment.n_objects))
         return parts
 
     # -- persistence

@@ -215,9 +215,10 @@ def test_the_relation_singles_out_targets_the_referent_words_cannot(fitted) -> N
 def test_explain_gives_the_relation_its_own_part(fitted, dataset) -> None:
     env = dataset.environments["rel_4"]
     parts = fitted.explain(env, "red next_to blue")
-    assert set(parts) == {"red", "next_to"}
+    assert set(parts) == {"red", "next_to", "blue"}
+    np.testing.assert_array_equal(parts["blue"], 0.0)
     np.testing.assert_allclose(
-        parts["red"] + parts["next_to"], fitted.decision_function(env, "red next_to blue")
+        sum(parts.values()), fitted.decision_function(env, "red next_to blue")
     )
 
 
@@ -269,3 +270,16 @@ def test_relational_dataset_round_trips_and_cross_validates(dataset, tmp_path) -
     )
     without = cross_validate(stripped, "environment", relational)
     assert with_relations.average["kl"] < without.average["kl"]
+
+
+def test_the_identify_service_scores_relational_descriptions(fitted, dataset) -> None:
+    from backend.services.identify import score_objects
+    from backend.services.registry import ServedModel
+
+    env = dataset.environments["rel_6"]
+    lexicon = fitted.lexicon_
+    symbols = lexicon.parse("Big on blue")  # what POST /identify does with the text
+    ranked = score_objects(ServedModel("v", fitted), env, symbols)
+    np.testing.assert_allclose(
+        [r.probability for r in ranked], fitted.predict_proba(env, "big on blue"), atol=1e-12
+    )
