@@ -232,6 +232,8 @@ class SubmitLog:
     unacknowledged: dict[str, tuple[Player, dict[str, Any]]] = field(default_factory=dict)
     latencies: list[float] = field(default_factory=list)
     statuses: Counter[int] = field(default_factory=Counter)
+    #: statuses of resubmits after a crash: 200 = stored before the kill, 201 = stored now
+    resubmits: Counter[int] = field(default_factory=Counter)
     elapsed: float = 0.0
 
     @property
@@ -364,10 +366,9 @@ def crash_trials(
     audits = []
     for _ in range(kills):
         delay = rng.uniform(0.3, 1.5)
-
         asyncio.run(_load_then_kill(server, players, log, delay))
         server.start()
-        resubmit_unacknowledged(server.url, log)
+        log.resubmits.update(resubmit_unacknowledged(server.url, log))
         audits.append(audit(server.db_path, log))
     return log, audits
 
@@ -538,6 +539,10 @@ def run(quick: bool) -> dict[str, Any]:
             results["crash"]["audits_clean"] = sum(
                 a.integrity == ["ok"] and a.lost == 0 and a.duplicated == 0 for a in audits
             )
+            results["crash"]["resubmitted"] = dict(log.resubmits)
+            print(f"   {results['crash']['audits_clean']} of {kills} restarts audited clean; "
+                  f"in flight at the kills and resubmitted: {dict(log.resubmits)} "
+                  "(200: stored before the kill, 201: stored by the resubmit)")
             results["retrain_kill"] = kill_during_retrain(server)
             print(f"   kill -9 during a retrain: {results['retrain_kill']}")
         finally:
