@@ -24,6 +24,7 @@ from backend.api.deps import TokenCache
 from backend.api.limits import BodySizeLimit, RateLimiter
 from backend.api.routes import (
     admin,
+    describe,
     environments,
     health,
     identify,
@@ -43,7 +44,9 @@ log = logging.getLogger(__name__)
 MODEL_POLL_SECONDS = 5.0
 PLAYERS_PER_MINUTE_PER_CLIENT = 30
 GIL_SWITCH_SECONDS = 0.0005
-ROUTERS = (health, lexicon, players, tasks, selections, environments, identify, admin, pages)
+ROUTERS = (
+    health, lexicon, players, tasks, selections, environments, identify, describe, admin, pages
+)
 
 
 def _validation_message(exc: RequestValidationError) -> str:

@@ -139,7 +139,10 @@ class IdentifyRequest(Strict):
     image: str | None = Field(None, min_length=1, max_length=12_000_000)
     depth: str | None = Field(None, min_length=1, max_length=12_000_000)
     labels: str | None = Field(None, min_length=1, max_length=12_000_000)
-    listener: Literal["literal"] = "literal"
+    listener: Literal["literal", "pragmatic"] = Field(
+        "literal",
+        description="literal: the trained model; pragmatic: the RSA listener L1 built on it",
+    )
 
     @model_validator(mode="after")
     def _one_source(self) -> IdentifyRequest:

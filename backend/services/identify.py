@@ -20,6 +20,7 @@ from PIL import Image, UnidentifiedImageError
 
 from backend.identification.environment import Environment, InvalidEnvironmentError
 from backend.identification.features import raw_features_2d
+from backend.identification.pragmatics import pragmatic_proba
 from backend.services.registry import ServedModel
 
 MAX_OBJECTS = 64
@@ -41,17 +42,21 @@ class RankedObject:
 
 
 def score_objects(
-    served: ServedModel, env: Environment, symbols: tuple[str, ...]
+    served: ServedModel, env: Environment, symbols: tuple[str, ...], listener: str = "literal"
 ) -> list[RankedObject]:
     """Every object of ``env`` in its order, with P(o | D; E) and per-symbol contributions.
 
-    The probabilities are the softmax of the summed contributions (one pass over the model).
+    The literal listener's probabilities are the softmax of the summed contributions (one pass
+    over the model); the pragmatic listener's are L1(o | D) of the RSA model built on it.
     """
     contributions = served.model.explain(env, symbols)
     per_symbol = np.array([contributions[s] for s in symbols])  # (n_symbols, n_objects)
-    scores = per_symbol.sum(axis=0)
-    e = np.exp(scores - scores.max())
-    probabilities = (e / e.sum()).tolist()
+    if listener == "pragmatic":
+        probabilities = pragmatic_proba(served.model, env, symbols).tolist()
+    else:
+        scores = per_symbol.sum(axis=0)
+        e = np.exp(scores - scores.max())
+        probabilities = (e / e.sum()).tolist()
     table = per_symbol.T.tolist()
     return [
         RankedObject(oid, probabilities[i], dict(zip(symbols, table[i], strict=True)))

@@ -34,14 +34,14 @@ class AnswerCache:
     """Encoded answers for (model version, stored environment, symbols): both are immutable."""
 
     def __init__(self, max_size: int) -> None:
-        self._answers: OrderedDict[tuple[str, str, tuple[str, ...]], bytes] = OrderedDict()
+        self._answers: OrderedDict[tuple[str, str, tuple[str, ...], str], bytes] = OrderedDict()
         self._max_size = max_size
 
-    def get(self, key: tuple[str, str, tuple[str, ...]]) -> bytes | None:
+    def get(self, key: tuple[str, str, tuple[str, ...], str]) -> bytes | None:
         """The cached answer, if any."""
         return self._answers.get(key)
 
-    def put(self, key: tuple[str, str, tuple[str, ...]], answer: bytes) -> None:
+    def put(self, key: tuple[str, str, tuple[str, ...], str], answer: bytes) -> None:
         """Keep an answer (oldest first out)."""
         if self._max_size <= 0:
             return
@@ -112,12 +112,12 @@ async def identify(body: IdentifyRequest, request: Request) -> Response:
     except DescriptionError as exc:
         return _unprocessable(str(exc), lexicon=list(lexicon.symbols))
     cache: AnswerCache = request.app.state.identify_cache
-    key = (served.version, body.environment_id or "", symbols)
+    key = (served.version, body.environment_id or "", symbols, body.listener)
     if body.environment_id is not None and (answer := cache.get(key)) is not None:
         return Response(answer, media_type="application/json")
     try:
         env = await _environment(request, services, body)
-        answer = _encode(score_objects(served, env, symbols), served.version)
+        answer = _encode(score_objects(served, env, symbols, body.listener), served.version)
     except (IdentifyError, InvalidEnvironmentError) as exc:
         return _unprocessable(str(exc))
     if body.environment_id is not None:

@@ -173,3 +173,23 @@ def test_png_declaring_billions_of_pixels_is_422(client: TestClient) -> None:
         response = client.post("/identify", json={"description": "left", "image": image})
         assert response.status_code == 422
         assert "pixels are accepted" in response.json()["detail"]
+
+
+def test_pragmatic_listener_is_selectable_and_differs_from_the_literal_one(
+    client: TestClient, services: Services
+) -> None:
+    from backend.identification.pragmatics import pragmatic_proba
+
+    body = {"description": "left", "environment_id": "fx1"}
+    literal = client.post("/identify", json=body).json()
+    pragmatic = client.post("/identify", json={**body, "listener": "pragmatic"}).json()
+    served = services.registry.current
+    assert served is not None
+    env = services.catalog.environments["fx1"].environment
+    p_literal = np.array([o["probability"] for o in literal["objects"]])
+    p_pragmatic = np.array([o["probability"] for o in pragmatic["objects"]])
+    np.testing.assert_allclose(p_pragmatic, pragmatic_proba(served.model, env, ("left",)))
+    np.testing.assert_allclose(p_pragmatic.sum(), 1.0)
+    assert not np.allclose(p_literal, p_pragmatic)  # answers are cached per listener too
+    bad = client.post("/identify", json={**body, "listener": "telepathic"})
+    assert bad.status_code == 422
