@@ -1,7 +1,6 @@
 """POST /describe: stored environments, scenes, methods, listeners, errors.
 
-Written against ``create_app``; until the lead adds the router to ``backend/api/main.py`` the
-fixture includes it itself (the app, services and store are the real ones).
+The app, services and store are the real ones; the router is gathered in ``backend/api/main.py``.
 """
 
 from __future__ import annotations
@@ -15,7 +14,6 @@ from fastapi.testclient import TestClient
 from backend.api import errors
 from backend.api.describe_schemas import DescribeResponse
 from backend.api.main import create_app
-from backend.api.routes import describe as describe_route
 from backend.identification.describe import describe
 from backend.identification.pragmatics import rsa_describe
 from backend.services.bootstrap import Services
@@ -26,8 +24,6 @@ from backend.settings import Settings
 def client(settings: Settings) -> Iterator[TestClient]:
     """A TestClient of the app with the /describe router."""
     app = create_app(settings)
-    if not any(getattr(r, "path", None) == "/describe" for r in app.routes):
-        app.include_router(describe_route.router)
     with TestClient(app) as test_client:
         yield test_client
 
@@ -117,8 +113,6 @@ def test_scene_is_rendered_and_its_block_described(client: TestClient) -> None:
 def test_without_a_model_it_is_409(tmp_path) -> None:
     settings = Settings(data_dir=tmp_path / "empty", seed_source="none", admin_token="t" * 24)
     app = create_app(settings)
-    if not any(getattr(r, "path", None) == "/describe" for r in app.routes):
-        app.include_router(describe_route.router)
     with TestClient(app) as empty:
         response = empty.post("/describe", json={"environment_id": "fx1", "target": "a"})
     assert response.status_code == 409
