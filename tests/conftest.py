@@ -15,3 +15,13 @@ def test_output_dir() -> Path:
     path = ROOT / "test-output"
     path.mkdir(exist_ok=True)
     return path
+
+
+@pytest.fixture(scope="session")
+def seed_data_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A data directory holding the built seed dataset (built once per test session, ~20 s)."""
+    from sim.seed import load_seed_dataset
+
+    data_dir = tmp_path_factory.mktemp("seed-data-shared")
+    load_seed_dataset(data_dir, progress=False)
+    return data_dir

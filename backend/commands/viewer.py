@@ -55,6 +55,7 @@ def active_model_source() -> Callable[[], Any]:
     from sqlalchemy.exc import SQLAlchemyError
 
     from annotation_db.session import make_engine, make_session_factory
+    from backend.services.models import seed_model
     from backend.services.registry import ModelRegistry
     from backend.settings import get_settings
 
@@ -66,7 +67,12 @@ def active_model_source() -> Callable[[], Any]:
     def current() -> Any:
         nonlocal factory
         if make_url(url).get_backend_name() == "sqlite" and not Path(database or "").is_file():
-            return None  # the game has not created the database yet; do not create it here
+            # The game has not created the database yet (do not create it here): the model
+            # trained on the synthetic seed data stands in, as for `deixis identify`.
+            settings = get_settings()
+            if settings.seed_source not in ("sim", "auto"):
+                return None
+            return seed_model(settings.data_dir)
         factory = factory or make_session_factory(make_engine(url))
         try:
             registry.load_active(factory)
