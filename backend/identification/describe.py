@@ -199,10 +199,78 @@ def describe(
     single = singles_out(log_p, t, threshold)
     order = rank_candidates(log_p[t], single, candidates.lengths)[:top_k]
     probability = np.exp(log_p[t])
-    return [
+    found = [
         GeneratedDescription(candidates.symbols_of(int(i)), float(probability[i]), bool(single[i]))
         for i in order
     ]
+    if model.lexicon_.relations and listener == "literal" and max_symbols >= 2:
+        relational = relational_describe(model, environment, target, max_symbols, top_k, threshold)
+        found = _prefer_shorter_relational(found, relational)[:top_k]
+    return found
+
+
+def _prefer_shorter_relational(
+    plain: list[GeneratedDescription], relational: list[GeneratedDescription]
+) -> list[GeneratedDescription]:
+    """Relational descriptions that single the target out with fewer words than every plain one
+    that does go first; the plain ranking follows (a tie in length keeps the plain one)."""
+    plain_best = min((len(d.symbols) for d in plain if d.singles_out), default=None)
+    shorter = [
+        d
+        for d in relational
+        if d.singles_out and (plain_best is None or len(d.symbols) < plain_best)
+    ]
+    return shorter + plain
+
+
+def relational_describe(
+    model: IdentificationModel,
+    environment: Environment,
+    target: str,
+    max_symbols: int = DEFAULT_MAX_SYMBOLS,
+    top_k: int = DEFAULT_TOP_K,
+    threshold: float = DEFAULT_THRESHOLD,
+) -> list[GeneratedDescription]:
+    """The best ``[referent symbol] relation landmark-symbols`` descriptions of ``target`` (at
+    most ``max_symbols`` words in all; exact over the model's relations), ranked like
+    :func:`describe`. Each landmark set's distribution and expected relation features are
+    computed once per relation, all candidates at once."""
+    from backend.identification.relations import pair_features
+
+    t = target_index(environment, target)
+    symbols = model.lexicon_.symbols
+    scores = symbol_scores(model, environment)  # (n_objects, n_symbols)
+    landmarks = candidate_set(symbols, max(1, min(2, max_symbols - 1)))
+    lm_scores = scores @ landmarks.membership.T
+    p_lm = np.exp(lm_scores - logsumexp(lm_scores, axis=0, keepdims=True))  # (n, n_landmarks)
+    referents: list[tuple[int, ...]] = [()] + [(i,) for i in range(len(symbols))]
+    n = environment.n_objects
+    ref_scores = np.column_stack(
+        [scores[:, list(r)].sum(axis=1) if r else np.zeros(n) for r in referents]
+    )
+    # A landmark description must itself single out one object for the model.
+    definite = p_lm.max(axis=0) >= threshold
+    rest = np.maximum(1.0 - p_lm, 1e-12)  # sum_{l != o} P_j(l), since P_j sums to one
+    out: list[tuple[tuple[str, ...], float, bool]] = []
+    for relation, gamma in model.relation_coef_.items():
+        psi = pair_features(environment, model.relation_groups_[relation]) @ gamma  # (n, n)
+        np.fill_diagonal(psi, 0.0)
+        # term[o, j] = sum_{l != o} P_j(l) psi[o, l] / sum_{l != o} P_j(l), all j at once.
+        term = (psi @ p_lm) / rest if n > 1 else np.zeros_like(p_lm)
+        total = ref_scores[:, :, None] + term[:, None, :]  # (n, n_referents, n_landmarks)
+        log_p = total - logsumexp(total, axis=0, keepdims=True)
+        words = np.array([len(r) for r in referents])[:, None] + 1 + landmarks.lengths[None, :]
+        others = np.delete(log_p, t, axis=0).max(axis=0, initial=-np.inf)
+        single = (log_p[t] > others) & (np.exp(log_p[t]) >= threshold)
+        for r, j in zip(*np.nonzero((words <= max_symbols) & definite[None, :]), strict=True):
+            text = (
+                *(symbols[i] for i in referents[r]),
+                relation,
+                *landmarks.symbols_of(int(j)),
+            )
+            out.append((text, float(np.exp(log_p[t, r, j])), bool(single[r, j])))
+    out.sort(key=lambda d: (not d[2], len(d[0]) if d[2] else -d[1], -d[1] if d[2] else 0))
+    return [GeneratedDescription(w, p, single) for w, p, single in out[:top_k]]
 
 
 # ------------------------------------------------------------------ the Incremental Algorithm

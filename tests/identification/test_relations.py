@@ -283,3 +283,30 @@ def test_the_identify_service_scores_relational_descriptions(fitted, dataset) ->
     np.testing.assert_allclose(
         [r.probability for r in ranked], fitted.predict_proba(env, "big on blue"), atol=1e-12
     )
+
+
+def test_describe_proposes_a_relational_description_only_when_it_is_shorter(fitted) -> None:
+    from backend.identification.describe import (
+        candidate_log_proba,
+        candidate_set,
+        describe,
+        singles_out,
+    )
+
+    test = random_relational_dataset(np.random.default_rng(21), 20)
+    relational_first = 0
+    for env in test.environments.values():
+        plain = candidate_set(fitted.lexicon_.symbols, 3)
+        log_p = candidate_log_proba(fitted, env, plain)
+        for t, target in enumerate(env.object_ids):
+            found = describe(fitted, env, target, top_k=3)
+            for d in found:  # every proposal's probability is the model's own
+                p = fitted.predict_proba(env, d.symbols)[t]
+                assert d.probability == pytest.approx(p, abs=1e-9)
+            first = found[0]
+            if fitted.lexicon_.parse_description(first.symbols).is_relational:
+                relational_first += 1
+                assert first.singles_out
+                shorter = singles_out(log_p, t, 0.5) & (plain.lengths <= len(first.symbols))
+                assert not shorter.any()
+    assert relational_first >= 3
