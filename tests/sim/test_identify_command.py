@@ -132,8 +132,16 @@ def test_invalid_scene_exits_2(model_file: Path, tmp_path: Path) -> None:
     assert "block 'a'" in result.stderr and "outside the workspace" in result.stderr
 
 
-def test_without_a_model_file_the_store_must_have_one(scene_file: Path, tmp_path: Path) -> None:
-    env = {**os.environ, "DEIXIS_DATA_DIR": str(tmp_path / "empty-store")}
+def test_without_a_model_file_or_seed_the_store_must_have_one(
+    scene_file: Path, tmp_path: Path
+) -> None:
+    # With the simulator as seed source (the default) the seed model stands in
+    # (tests/services/test_models.py); without one, the store must hold a model.
+    env = {
+        **os.environ,
+        "DEIXIS_DATA_DIR": str(tmp_path / "empty-store"),
+        "DEIXIS_SEED_SOURCE": "none",
+    }
     result = _deixis("--scene", scene_file, "--description", "red", env=env)
     assert result.returncode == 2
     assert "no active model" in result.stderr
