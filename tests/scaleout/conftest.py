@@ -1,9 +1,9 @@
 """Scale-out fixtures: two real ``deixis serve`` processes on one PostgreSQL database.
 
 Runs only when ``DEIXIS_TEST_POSTGRES`` holds a PostgreSQL server URL (CI sets it with
-``export DEIXIS_TEST_POSTGRES=$(scripts/ci-postgres.sh)``). A seeded template database is made
-once per session; each test gets a fresh copy of it and two replicas with their own data
-directories (as two containers would have) and the same database URL.
+``export DEIXIS_TEST_POSTGRES=$(scripts/ci-postgres.sh)``). A fresh database is made and seeded
+once per run, and two replicas with their own data directories (as two containers would have)
+and that database's URL serve all the folder's tests.
 """
 
 from __future__ import annotations
@@ -56,16 +56,16 @@ def postgres_admin(statement: str) -> None:
     engine.dispose()
 
 
-def fresh_database(template: str | None = None) -> str:
-    """Create a new database (a copy of ``template`` if given); its name."""
+def fresh_database() -> str:
+    """Create a new, empty database; its name."""
     name = f"deixis_scaleout_{uuid.uuid4().hex[:10]}"
-    postgres_admin(f"CREATE DATABASE {name}" + (f" TEMPLATE {template}" if template else ""))
+    postgres_admin(f"CREATE DATABASE {name}")
     return name
 
 
 @pytest.fixture(scope="session")
-def template_database(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    """A migrated database seeded from the fixture source, with its first model trained."""
+def store_url(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    """A fresh database for this run, migrated and seeded (fixture source, first model)."""
     name = fresh_database()
     settings = Settings(
         data_dir=tmp_path_factory.mktemp("scaleout-seed"),
@@ -74,41 +74,37 @@ def template_database(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]
         admin_token=ADMIN_TOKEN,
     )
     start_services(settings, say=lambda _m: None).close()
-    yield name
-    postgres_admin(f"DROP DATABASE IF EXISTS {name} WITH (FORCE)")
-
-
-@pytest.fixture
-def store_url(template_database: str) -> Iterator[str]:
-    """The URL of this test's own copy of the seeded database."""
-    name = fresh_database(template_database)
     yield database_url(name)
     postgres_admin(f"DROP DATABASE IF EXISTS {name} WITH (FORCE)")
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def store(store_url: str) -> Iterator[Engine]:
-    """An engine on the test's database, for checking what the replicas stored."""
+    """An engine on the run's database, for checking what the replicas stored."""
     engine = create_engine(store_url)
     yield engine
     engine.dispose()
 
 
-@pytest.fixture
-def replica(tmp_path: Path, store_url: str) -> Iterator[Callable[..., LiveServer]]:
-    """Make replica ``name`` (not started) on the test's database; all stopped afterwards."""
-    made: list[LiveServer] = []
+@pytest.fixture(scope="session")
+def two_replicas(tmp_path_factory: pytest.TempPathFactory, store_url: str
+                 ) -> Iterator[list[LiveServer]]:
+    """Replicas ``a`` and ``b`` on the run's database, each with its own data directory.
 
-    def make(name: str, **settings: object) -> LiveServer:
-        data_dir = tmp_path / name / "data"
-        data_dir.mkdir(parents=True)
-        server = LiveServer(data_dir, ADMIN_TOKEN, database_url=store_url, **settings)
-        made.append(server)
-        return server
-
-    yield make
-    for server in made:
-        server.stop()
+    Shared by the folder's tests (starting two servers costs seconds); every test checks only
+    what it did itself, and the crash test restarts the replica it kills.
+    """
+    servers = []
+    for name in ("a", "b"):
+        data_dir = tmp_path_factory.mktemp(f"replica-{name}") / "data"
+        data_dir.mkdir()
+        servers.append(LiveServer(data_dir, ADMIN_TOKEN, database_url=store_url))
+    try:
+        with ThreadPoolExecutor(len(servers)) as pool:
+            yield list(pool.map(LiveServer.start, servers))
+    finally:
+        for server in servers:
+            server.stop()
 
 
 @pytest.fixture
@@ -133,10 +129,3 @@ def scalar(store: Engine) -> Callable[[str], object]:
 
     return value
 
-
-@pytest.fixture
-def two_replicas(replica: Callable[..., LiveServer]) -> list[LiveServer]:
-    """Replicas ``a`` and ``b`` on the test's database, started at the same time."""
-    servers = [replica("a"), replica("b")]
-    with ThreadPoolExecutor(len(servers)) as pool:
-        return list(pool.map(LiveServer.start, servers))
