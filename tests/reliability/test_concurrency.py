@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import uuid
 from collections.abc import Callable
 
@@ -9,6 +10,8 @@ import httpx
 
 from backend.bench.reliability import (
     LiveServer,
+    Player,
+    RawConnection,
     audit,
     make_players,
     stored_client_ids,
@@ -23,6 +26,7 @@ def test_ten_players_submitting_store_each_acknowledged_selection_exactly_once(
     players = make_players(server.url, 10)
     before = sum(stored_client_ids(server.db_path).values())
     log = submit_load(server.url, players, 3.0)
+    racers = _race_one_client_id(server.url, players[:2], copies=20)
     server.stop()
     found = audit(server.db_path, log)
     print(f"10 players, 3 s: {log.rate():.0f} submits/s, p99 {log.p99_ms():.0f} ms, "
@@ -32,7 +36,29 @@ def test_ten_players_submitting_store_each_acknowledged_selection_exactly_once(
     assert found.integrity == ["ok"]
     assert found.lost == 0 and found.duplicated == 0
     assert found.unacknowledged == 0  # every submit got its answer before the load ended
-    assert sum(stored_client_ids(server.db_path).values()) - before == len(log.acknowledged)
+    assert sum(stored_client_ids(server.db_path).values()) - before == len(log.acknowledged) + 1
+    client_id, statuses = racers
+    assert stored_client_ids(server.db_path)[client_id] == 1
+    assert sorted(set(statuses)) in ([200, 201], [200, 201, 409], [201, 409])
+    assert statuses.count(201) == 1
+
+
+def _race_one_client_id(url: str, players: list[Player], copies: int) -> tuple[str, list[int]]:
+    """``copies`` submits of one client id at once, alternating between two players."""
+    client_id = f"race-{uuid.uuid4().hex}"
+
+    async def one(k: int) -> int:
+        player = players[k % 2]
+        body = {"task_id": player.task_id, "outcome": "none", "client_id": client_id}
+        connection = RawConnection(url)
+        status, _ = await connection.request("POST", "/api/selections", body, player.headers())
+        connection.close()
+        return status
+
+    async def race() -> list[int]:
+        return list(await asyncio.gather(*(one(k) for k in range(copies))))
+
+    return client_id, asyncio.run(race())
 
 
 def test_one_client_flooding_gets_429_and_nothing_past_the_limit_is_stored(
