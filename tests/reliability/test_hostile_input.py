@@ -6,7 +6,7 @@ import base64
 import json
 import struct
 import zlib
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import pytest
@@ -63,6 +63,16 @@ def test_huge_bodies_are_413_before_the_app_reads_them(
         response = client.post(path, content=huge, headers={**player,
                                                              "content-type": "application/json"})
         assert_refused(response, 413)
+
+    def chunks() -> Iterator[bytes]:  # no Content-Length: the limit counts as it reads
+        yield b'{"description": "left", "image": "'
+        for _ in range(100):
+            yield b"A" * 100_000
+        yield b'"}'
+
+    response = client.post("/identify", content=chunks(),
+                           headers={"content-type": "application/json"})
+    assert_refused(response, 413)
     assert counts() == before
 
 
