@@ -1,4 +1,4 @@
-"""Settings from environment variables (prefix ``DEIXIS_``), read once behind :func:`get_settings`."""
+"""Settings from environment variables (prefix ``DEIXIS_``), read once by :func:`get_settings`."""
 
 from __future__ import annotations
 

@@ -428,7 +428,8 @@ class DemoViewer:
         self.scene_name.content = self._scene_caption()
         self.block_info.content = NO_BLOCK_CLICKED
         if self.paper_dropdown.value != scene.name:  # e.g. a random scene after a paper one
-            self.paper_dropdown.value = CHOOSE_PAPER_SCENE  # (the callback ignores this entry)
+            # (the callback ignores this entry; viser's stubs type .value read-only, it is not)
+            self.paper_dropdown.value = CHOOSE_PAPER_SCENE  # type: ignore[misc]
         self._set_status("idle")
 
     def _run_description(self, symbols: tuple[str, ...]) -> None:

@@ -19,7 +19,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     names = [i.name for i in pkgutil.iter_modules(bench.__path__) if not i.name.startswith("_")]
     parser.add_argument("--only", action="append", choices=sorted(names), help="run only these")
     parser.add_argument("--quick", action="store_true", help="smaller sizes, for a smoke test")
-    parser.add_argument("--json", dest="json_out", metavar="FILE", help="also write figures as JSON")
+    parser.add_argument(
+        "--json", dest="json_out", metavar="FILE", help="also write the figures as JSON"
+    )
 
 
 def run(args: argparse.Namespace) -> int:

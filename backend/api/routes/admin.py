@@ -43,7 +43,7 @@ def retrain_job(services: ServicesDep, job_id: int = Path(ge=1, le=2**31 - 1)) -
     if job is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, errors.JOB_NOT_FOUND.format(id=job_id))
     return RetrainJobOut(
-        state=job.state,  # type: ignore[arg-type]
+        state=job.state,
         progress=job.progress,
         message=job.message,
         model_version=job.model_version,
