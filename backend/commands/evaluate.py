@@ -7,7 +7,7 @@ import json
 import sys
 
 from backend.cli import CommandError
-from backend.commands.train import add_model_options, load_dataset, model_from_args
+from backend.commands.train import add_model_options, dataset_path, load_dataset, model_from_args
 from backend.identification.dataset import Dataset
 from backend.identification.evaluation import format_table, table_one
 from backend.identification.lexicon import DescriptionError
@@ -41,6 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Cross-validate and print Table I (or JSON)."""
     model = model_from_args(args)
+    args.data = dataset_path(args.data)
     dataset = load_dataset(args.data)
     protocols = ("environment", "category") if args.protocol == "both" else (args.protocol,)
     if args.describe:

@@ -20,9 +20,9 @@ def add_model_options(parser: argparse.ArgumentParser) -> None:
     """The hyperparameter options shared by ``train`` and ``evaluate``."""
     parser.add_argument(
         "--data",
-        required=True,
         metavar="DATASET.json",
-        help='dataset file: {"environments": [...], "identifications": [...]}',
+        help='dataset file: {"environments": [...], "identifications": [...]} '
+        "(default: the synthetic seed dataset, built in <data_dir>/seed on first use)",
     )
     parser.add_argument("--solver", choices=SOLVERS, default="newton", help="default: newton")
     parser.add_argument(
@@ -74,6 +74,15 @@ def model_from_args(args: argparse.Namespace) -> IdentificationModel:
     )
 
 
+def dataset_path(path: str | None) -> str:
+    """``path``, or the synthetic seed dataset's file (built on first use) when None."""
+    if path is not None:
+        return path
+    from sim.seed import seed_dataset_path
+
+    return str(seed_dataset_path())
+
+
 def load_dataset(path: str) -> Dataset:
     """The dataset at ``path``, or a one-line CommandError saying what is wrong."""
     try:
@@ -88,6 +97,7 @@ def load_dataset(path: str) -> Dataset:
 def run(args: argparse.Namespace) -> int:
     """Fit, save, and print a one-screen summary."""
     model = model_from_args(args)
+    args.data = dataset_path(args.data)
     dataset = load_dataset(args.data)
     out = Path(args.out) if args.out else get_settings().data_dir / "model.json"
     if out.is_dir():

@@ -71,3 +71,18 @@ def test_benchmark_scale_measurement_reports_its_figures() -> None:
     assert figures["fit_newton_converged"] and figures["fit_lbfgs_converged"]
     assert 0 < figures["distinct_pairs"] <= 3 * 30
     assert figures["peak_rss_after_lbfgs_mb"] >= figures["rss_before_fit_mb"] > 0
+
+
+@pytest.mark.slow
+def test_evaluate_defaults_to_the_seed_dataset(seed_data_dir, monkeypatch, capsys) -> None:
+    from backend.settings import get_settings
+
+    monkeypatch.setenv("DEIXIS_DATA_DIR", str(seed_data_dir))
+    get_settings.cache_clear()
+    try:
+        assert main(["evaluate", "--json", "--protocol", "category"]) == 0
+    finally:
+        get_settings.cache_clear()
+    table = json.loads(capsys.readouterr().out)
+    part = table["protocols"]["category"]
+    assert len(part["environments"]) == 22 and set(part["categories"]) == {"1", "2", "3", "4", "5"}
