@@ -226,7 +226,7 @@ def relations_from_mapping(
                 f"{source}: relation {word!r} needs distinct pairwise groups from "
                 f"{', '.join(PAIR_GROUPS)}; got {value!r}"
             )
-        clean[word] = tuple(names)
+        clean[word] = tuple(str(g) for g in names)
     return clean
 
 

@@ -279,7 +279,7 @@ def compile_relational(
     psi_cache: dict[tuple[int, str], np.ndarray] = {}
     blocks, entry_rel, entry_o, entry_l = [], [], [], []
     for k, (pair, env_index) in enumerate(zip(rel_pair, rel_env, strict=True)):
-        relation = pair_relation[pair][0]  # type: ignore[index]
+        relation = pair_relation[pair][0]
         r = index[relation]
         key = (int(env_index), relation)
         psi = psi_cache.get(key)
@@ -302,7 +302,7 @@ def compile_relational(
     psi_matrix = sp.csr_matrix(
         (data, (rows, cols)), shape=(int(starts[-1]), relation_layout.n_params)
     )
-    landmarks = [pair_relation[p][1] for p in rel_pair]  # type: ignore[index]
+    landmarks = [pair_relation[p][1] for p in rel_pair]
     return RelationalPart(
         rel_pair=rel_pair,
         rel_n=rel_n,
