@@ -426,11 +426,11 @@ class SwapLog:
 
 
 async def _identify_client(
-    url: str, deadline: float, log: SwapLog, environment_id: str, text: str
+    url: str, stop: asyncio.Event, log: SwapLog, environment_id: str, text: str
 ) -> None:
     body = {"description": text, "environment_id": environment_id}
     connection = RawConnection(url)
-    while time.monotonic() < deadline:
+    while not stop.is_set():
         start = time.perf_counter()
         try:
             status, data = await connection.request("POST", "/identify", body)
@@ -449,8 +449,19 @@ async def _identify_client(
 
 
 async def _retrain_loop(client: httpx.AsyncClient, server: LiveServer, deadline: float,
-                        log: SwapLog) -> None:
-    while time.monotonic() < deadline:
+                        log: SwapLog, min_retrains: int, stop: asyncio.Event) -> None:
+    try:
+        await _retrain_until(client, server, deadline, log, min_retrains)
+    finally:
+        stop.set()
+
+
+async def _retrain_until(client: httpx.AsyncClient, server: LiveServer, deadline: float,
+                         log: SwapLog, min_retrains: int) -> None:
+    """Retrain until ``deadline`` and at least ``min_retrains`` times (at most 120 s more)."""
+    while time.monotonic() < deadline or (
+        log.retrains < min_retrains and time.monotonic() < deadline + 120
+    ):
         response = await client.post("/api/admin/retrain", headers=server.admin_headers())
         job_id = response.json()["job_id"]
         while time.monotonic() < deadline + 60:
@@ -462,19 +473,22 @@ async def _retrain_loop(client: httpx.AsyncClient, server: LiveServer, deadline:
             await asyncio.sleep(0.05)
 
 
-def swap_under_load(server: LiveServer, clients: int, seconds: float) -> SwapLog:
-    """``clients`` call /identify in loops while the admin retrains again and again."""
+def swap_under_load(
+    server: LiveServer, clients: int, seconds: float, min_retrains: int = 2
+) -> SwapLog:
+    """``clients`` call /identify in loops while the admin retrains again and again (for
+    ``seconds`` and at least ``min_retrains`` times; the clients run until the last swap)."""
     env = httpx.get(f"{server.url}/api/environments", timeout=10).json()[0]["id"]
     log = SwapLog()
 
     async def main() -> None:
-        async with httpx.AsyncClient(base_url=server.url, timeout=30) as client:
+        stop = asyncio.Event()
+        async with httpx.AsyncClient(base_url=server.url, timeout=60) as client:
             deadline = time.monotonic() + seconds
             start = time.monotonic()
             await asyncio.gather(
-                _retrain_loop(client, server, deadline, log),
-                *(_identify_client(server.url, deadline, log, env, "left")
-                  for _ in range(clients)),
+                _retrain_loop(client, server, deadline, log, min_retrains, stop),
+                *(_identify_client(server.url, stop, log, env, "left") for _ in range(clients)),
             )
             log.elapsed = time.monotonic() - start
 
