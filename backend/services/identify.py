@@ -49,17 +49,18 @@ def score_objects(
     The literal listener's probabilities are the softmax of the summed contributions (one pass
     over the model); the pragmatic listener's are L1(o | D) of the RSA model built on it.
     """
+    # explain() keys each term once (a relational description may repeat a word, e.g.
+    # "red next_to red"); the probabilities come from the model itself, not from re-summing.
     contributions = served.model.explain(env, symbols)
-    per_symbol = np.array([contributions[s] for s in symbols])  # (n_symbols, n_objects)
+    terms = list(contributions)
+    per_term = np.array([contributions[t] for t in terms])  # (n_terms, n_objects)
     if listener == "pragmatic":
         probabilities = pragmatic_proba(served.model, env, symbols).tolist()
     else:
-        scores = per_symbol.sum(axis=0)
-        e = np.exp(scores - scores.max())
-        probabilities = (e / e.sum()).tolist()
-    table = per_symbol.T.tolist()
+        probabilities = served.model.predict_proba(env, symbols).tolist()
+    table = per_term.T.tolist()
     return [
-        RankedObject(oid, probabilities[i], dict(zip(symbols, table[i], strict=True)))
+        RankedObject(oid, probabilities[i], dict(zip(terms, table[i], strict=True)))
         for i, oid in enumerate(env.object_ids)
     ]
 

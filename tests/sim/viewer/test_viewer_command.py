@@ -83,6 +83,7 @@ def test_without_model_flag_the_databases_active_model_is_used(
     from backend.settings import get_settings
 
     monkeypatch.setenv("DEIXIS_DATA_DIR", str(tmp_path))
+    monkeypatch.setenv("DEIXIS_SEED_SOURCE", "none")  # no seed model to stand in
     monkeypatch.delenv("DEIXIS_DATABASE_URL", raising=False)
     get_settings.cache_clear()
     try:
