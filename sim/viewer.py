@@ -26,6 +26,7 @@ import numpy as np
 import pybullet as p
 import viser
 
+from backend.identification.environment import Environment
 from backend.identification.lexicon import DescriptionError, Lexicon, load_lexicon
 from backend.identification.model import IdentificationModel
 from sim import world
@@ -136,6 +137,7 @@ class DemoViewer:
         self.model_source: ModelSource = model if callable(model) else (lambda: model)
         self.with_robot = with_robot
         self.on_block_click: BlockClickHook | None = None
+        self._observed: tuple[Scene, Environment | None] | None = None
         self.runs_started = 0
         #: Seconds from the last submit to each stage drawn (probabilities_s, plan_s, execution_s,
         #: done_s) and the pipeline's result (``result``), for the status, the bench and tests.
@@ -349,8 +351,9 @@ class DemoViewer:
         return handle
 
     def show_block_info(self, block_id: str) -> None:
-        """Show a clicked block in the GUI; ``on_block_click`` may supply the text (issue 6)."""
-        text = self.on_block_click(block_id) if self.on_block_click else None
+        """Show a clicked block in the GUI: its generated descriptions, or ``on_block_click``'s."""
+        hook = self.on_block_click or self.describe_block
+        text = hook(block_id)
         if text is None:
             block = self.world.scene.block(block_id)
             size = " x ".join(f"{100 * s:.1f}" for s in block.size)
@@ -518,6 +521,36 @@ class DemoViewer:
             raise ValueError("the head camera sees no objects on the table")
         values = model.predict_proba(environment, symbols)
         return {o: float(v) for o, v in zip(environment.object_ids, values, strict=True)}
+
+    def describe_block(self, block_id: str) -> str | None:
+        """Markdown with the model's best descriptions of a block (None without a model)."""
+        from backend.identification.describe import describe
+
+        model = self.model_source()
+        if model is None:
+            return None
+        environment = self._observed_environment()
+        if environment is None or block_id not in environment.object_ids:
+            return f"Block **{block_id}**: the head camera does not see it, so no description"
+        found = describe(model, environment, block_id, top_k=3)
+        lines = [f"Block **{block_id}**, described by the model:"]
+        lines += [
+            f"- *{' '.join(d.symbols)}*: P = {d.probability:.2f}"
+            + ("" if d.singles_out else " (does not single it out)")
+            for d in found
+        ]
+        return "\n".join(lines)
+
+    def _observed_environment(self) -> Environment | None:
+        """The head camera's view of the scene as loaded, observed once per scene."""
+        from sim.observe import observe_scene
+
+        scene = self.world.scene
+        cached = self._observed
+        if cached is None or cached[0] is not scene:
+            cached = (scene, observe_scene(scene).environment)
+            self._observed = cached
+        return cached[1]
 
     # ------------------------------------------------------------------------------ overlays
 

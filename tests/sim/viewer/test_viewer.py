@@ -229,3 +229,23 @@ def test_scene_changes_while_the_threads_run(server: viser.ViserServer) -> None:
             np.testing.assert_allclose(node.position, pose.position, atol=1e-3)
     finally:
         view.close()
+
+
+def test_clicking_a_block_shows_the_models_descriptions_of_it(
+    server: viser.ViserServer, synthetic_model: IdentificationModel
+) -> None:
+    from sim.observe import observe_scene
+
+    view = DemoViewer(server, SCENE, model=synthetic_model, with_robot=False, start_threads=False)
+    try:
+        view.show_block_info("b")
+        text = view.block_info.content
+        assert text.startswith("Block **b**, described by the model:")
+        best = text.splitlines()[1].split("*")[1].split()  # "- *blue right*: P = 0.93"
+        env = observe_scene(SCENE).environment
+        probabilities = synthetic_model.predict_proba(env, best)
+        assert env.object_ids[int(np.argmax(probabilities))] == "b"
+    finally:
+        view.close()
+        server.scene.reset()
+        server.gui.reset()
