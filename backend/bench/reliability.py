@@ -107,7 +107,7 @@ class LiveServer:
         log = self.log_path.open("ab")
         self.process = subprocess.Popen(
             [sys.executable, "-m", "backend.cli", "serve", "--port", str(self.port),
-             "--log-level", "info"],
+             "--log-level", "info", "--no-demo"],
             cwd=ROOT,
             env=self._environment(),
             stdout=log,
