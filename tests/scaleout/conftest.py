@@ -129,3 +129,11 @@ def scalar(store: Engine) -> Callable[[str], object]:
 
     return value
 
+
+
+@pytest.fixture
+def empty_database_url() -> Iterator[str]:
+    """The URL of a new database with no tables (a first deployment)."""
+    name = fresh_database()
+    yield database_url(name)
+    postgres_admin(f"DROP DATABASE IF EXISTS {name} WITH (FORCE)")
