@@ -1,10 +1,15 @@
 # Deixis deployment: PostgreSQL, two backend replicas, and the live 3D demo.
+#   export DEIXIS_ADMIN_TOKEN=$(openssl rand -hex 32)   # one admin token for every replica
 #   docker compose up --build
-# Ports on the host: 8000-8001 (the two backend replicas: game, /identify, /docs), 8080 (demo).
+# Ports on the host: 8000-8001 (the two backend replicas: game, admin, /identify, /docs),
+# 8080 (the live 3D demo). The database is reachable only inside the compose network.
+# More replicas: docker compose up --scale backend=3 (widen the host port range to 8000-8002).
+# Documented in docs/deploy.md; checked by tests/deploy/test_compose.py.
 name: deixis
 
-x-backend-env: &backend-env
-  DEIXIS_DATABASE_URL: postgresql+psycopg://deixis:deixis@db:5432/deixis
+x-deixis-env: &deixis-env
+  DEIXIS_DATABASE_URL: postgresql+psycopg://deixis:${DEIXIS_DB_PASSWORD:-deixis}@db:5432/deixis
+  DEIXIS_ADMIN_TOKEN: ${DEIXIS_ADMIN_TOKEN:?set DEIXIS_ADMIN_TOKEN (e.g. openssl rand -hex 32)}
   DEIXIS_DATA_DIR: /data
 
 services:
@@ -12,7 +17,7 @@ services:
     image: postgres:16-bookworm
     environment:
       POSTGRES_USER: deixis
-      POSTGRES_PASSWORD: deixis
+      POSTGRES_PASSWORD: ${DEIXIS_DB_PASSWORD:-deixis}
       POSTGRES_DB: deixis
     volumes:
       - db-data:/var/lib/postgresql/data
@@ -21,14 +26,14 @@ services:
       interval: 5s
       timeout: 3s
       retries: 20
+    restart: unless-stopped
 
   backend:
     build: .
+    # The demo runs as its own service, so each replica serves only the game and the API.
     command: ["deixis", "serve", "--host", "0.0.0.0", "--port", "8000", "--no-demo"]
     environment:
-      <<: *backend-env
-    volumes:
-      - backend-data:/data
+      <<: *deixis-env
     ports:
       - "8000-8001:8000"
     deploy:
@@ -41,15 +46,16 @@ services:
       interval: 10s
       timeout: 3s
       retries: 30
-      start_period: 120s
+      # The first start seeds the database from the 22 simulated paper environments and
+      # trains the first model.
+      start_period: 300s
+    restart: unless-stopped
 
   demo:
     build: .
     command: ["deixis", "viewer", "--host", "0.0.0.0", "--port", "8080"]
     environment:
-      <<: *backend-env
-    volumes:
-      - backend-data:/data
+      <<: *deixis-env
     ports:
       - "8080:8080"
     depends_on:
@@ -61,7 +67,7 @@ services:
       timeout: 3s
       retries: 30
       start_period: 60s
+    restart: unless-stopped
 
 volumes:
   db-data:
-  backend-data:
