@@ -52,10 +52,23 @@ as_owner() {
   fi
 }
 
+# A free port on 127.0.0.1: the one used last time if it is still free (the URL stays the same).
 free_port() {
-  local python
+  local python previous
   python=$(command -v python3 || command -v python) || die "python3 is needed to find a free port"
-  "$python" -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'
+  previous=$(cat "$PG_DIR/port" 2>/dev/null || echo 0)
+  "$python" - "$previous" <<'PY'
+import socket, sys
+for port in (int(sys.argv[1]), 0):
+    try:
+        with socket.socket() as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server binds
+            s.bind(("127.0.0.1", port))
+            print(s.getsockname()[1])
+            break
+    except OSError:
+        continue
+PY
 }
 
 url() { echo "postgresql+psycopg://$SUPERUSER@127.0.0.1:$(cat "$PG_DIR/port")/$DATABASE"; }
