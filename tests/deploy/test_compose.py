@@ -9,6 +9,7 @@ No Docker engine runs here, so the image is not built; the rules below check wha
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import re
 import shlex
 import subprocess
@@ -30,6 +31,8 @@ SERVICES = ("db", "backend", "demo")
 
 def validate(path: Path) -> subprocess.CompletedProcess[str]:
     """Run check-jsonschema with the Compose Specification schema on ``path``."""
+    if importlib.util.find_spec("check_jsonschema") is None:
+        pytest.fail("the compose validator is missing: .venv/bin/pip install check-jsonschema")
     return subprocess.run(
         [sys.executable, "-m", "check_jsonschema", "--builtin-schema", "vendor.compose-spec",
          str(path)],
