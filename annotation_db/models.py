@@ -168,3 +168,27 @@ class RetrainJob(Base):
     model_version: Mapped[str | None] = mapped_column(String(64))
     created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
     updated_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)
+
+
+class HumanDescription(Base):
+    """A description a player wrote for a target object (the game's describe round).
+
+    It is stored with the identification task it became (environment x description), which
+    other players are then assigned; ``client_id`` makes the submit exactly-once.
+    """
+
+    __tablename__ = "human_descriptions"
+    __table_args__ = (
+        Index("ix_human_descriptions_environment_target", "environment_id", "target"),
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    player_id: Mapped[str] = mapped_column(ForeignKey("players.id"), index=True)
+    environment_id: Mapped[str] = mapped_column(ForeignKey("environments.id"))
+    #: The object the player described.
+    target: Mapped[str] = mapped_column(String(32))
+    #: The lexicon symbols in the player's order.
+    symbols: Mapped[list[str]] = mapped_column(JSON)
+    task_id: Mapped[int] = mapped_column(ForeignKey("tasks.id"), index=True)
+    client_id: Mapped[str] = mapped_column(String(MAX_CLIENT_ID), unique=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime(timezone=True), default=utcnow)

@@ -15,6 +15,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from annotation_db.models import (
     Description,
     EnvironmentRow,
+    HumanDescription,
     ModelVersion,
     Player,
     RetrainJob,
@@ -335,3 +336,100 @@ def description_counts(session: Session) -> list[dict[str, Any]]:
         }
         for tid, env, text, h, s, k in rows
     ]
+
+
+# ----------------------------------------------------------------------------- human descriptions
+
+
+@dataclass(frozen=True)
+class NewHumanDescription:
+    """A description a player wrote (validated by the caller against lexicon and objects)."""
+
+    player_id: str
+    environment_id: str
+    target: str
+    symbols: tuple[str, ...]
+    #: The task's normalised description text (the symbols in lexicon order).
+    text: str
+    client_id: str
+
+
+def human_description_by_client_id(session: Session, client_id: str) -> HumanDescription | None:
+    """The human description stored under ``client_id``, if any."""
+    return session.scalar(select(HumanDescription).where(HumanDescription.client_id == client_id))
+
+
+def _task_for(session: Session, environment_id: str, text: str) -> Task:
+    """The task of ``text`` in the environment, added (not gold) if new."""
+    description = get_or_create_description(session, text)
+    task = session.scalar(
+        select(Task).where(
+            Task.environment_id == environment_id, Task.description_id == description.id
+        )
+    )
+    if task is None:
+        task = Task(environment_id=environment_id, description_id=description.id, is_gold=False)
+        session.add(task)
+        session.flush()
+    return task
+
+
+def append_human_description(
+    factory: sessionmaker[Session], new: NewHumanDescription
+) -> tuple[HumanDescription, Task, bool]:
+    """Store ``new`` and its task in one transaction, exactly once: (row, task, duplicate).
+
+    A repeated client_id stores nothing and returns the first row; a task another process
+    created meanwhile (UNIQUE(environment, description)) is retried once and reused.
+    """
+    for attempt in range(2):
+        with factory() as session:
+            try:
+                with session.begin():
+                    task = _task_for(session, new.environment_id, new.text)
+                    row = HumanDescription(
+                        player_id=new.player_id,
+                        environment_id=new.environment_id,
+                        target=new.target,
+                        symbols=list(new.symbols),
+                        task_id=task.id,
+                        client_id=new.client_id,
+                    )
+                    session.add(row)
+                session.expunge_all()
+                return row, task, False
+            except IntegrityError:
+                session.rollback()
+                existing = human_description_by_client_id(session, new.client_id)
+                if existing is not None:
+                    stored_task = session.get(Task, existing.task_id)
+                    assert stored_task is not None  # a foreign key
+                    session.expunge_all()
+                    return existing, stored_task, True
+                if attempt == 1:
+                    raise
+    raise AssertionError("unreachable")
+
+
+def authored_task_ids(session: Session, player_id: str) -> set[int]:
+    """The tasks made from descriptions ``player_id`` wrote (never assigned back to them)."""
+    return set(
+        session.scalars(
+            select(HumanDescription.task_id).where(HumanDescription.player_id == player_id)
+        )
+    )
+
+
+def human_description_counts(session: Session) -> dict[tuple[str, str], int]:
+    """Number of human descriptions per (environment, target object)."""
+    rows = session.execute(
+        select(HumanDescription.environment_id, HumanDescription.target, func.count()).group_by(
+            HumanDescription.environment_id, HumanDescription.target
+        )
+    )
+    return {(env, target): count for env, target, count in rows}
+
+
+def all_human_descriptions(session: Session) -> Sequence[HumanDescription]:
+    """Every human description, oldest first."""
+    return session.scalars(select(HumanDescription).order_by(HumanDescription.id)).all()

@@ -52,6 +52,12 @@ class Settings(BaseSettings):
         4096, ge=0, description="answers of /identify on stored environments kept in memory "
         "per model version (0: compute every time)"
     )
+    describe_every: int = Field(
+        0, ge=0, description="every n-th round of the game is a describe round, e.g. 4 (0: never)"
+    )
+    describe_rate_per_minute: int = Field(
+        30, ge=1, description="descriptions a player may submit per minute (429 above)"
+    )
     cors_origins: list[str] = Field(
         default_factory=list, description="origins allowed by CORS (none: closed, the default)"
     )

@@ -36,3 +36,14 @@ IMPORT_NOT_TEXT = "the import must be UTF-8 JSON Lines as written by /api/admin/
 VALIDATION = "invalid request: {problems}"
 NOT_FOUND = "there is nothing at this address; see /docs for the routes"
 METHOD_NOT_ALLOWED = "this route does not take that method; see /docs for the routes"
+UNKNOWN_TARGET = (
+    "target {target!r} is not an object of environment {environment}; its objects are {objects}"
+)
+DESCRIPTION_SYMBOLS = "a description has 1-{most} lexicon symbols; the lexicon is {lexicon}"
+DESCRIPTION_UNKNOWN_SYMBOLS = (
+    "symbol(s) {unknown} are not in the lexicon; use only these: {lexicon}"
+)
+DESCRIPTION_CLIENT_ID_CONFLICT = (
+    "this client_id was already used for another description; make a fresh uuid4 for every submit"
+)
+NO_DESCRIBE_TASK = "there is no environment to describe yet; try again later"

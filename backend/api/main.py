@@ -25,6 +25,7 @@ from backend.api.limits import BodySizeLimit, RateLimiter
 from backend.api.routes import (
     admin,
     describe,
+    descriptions,
     environments,
     health,
     identify,
@@ -45,7 +46,17 @@ MODEL_POLL_SECONDS = 5.0
 PLAYERS_PER_MINUTE_PER_CLIENT = 30
 GIL_SWITCH_SECONDS = 0.0005
 ROUTERS = (
-    health, lexicon, players, tasks, selections, environments, identify, describe, admin, pages
+    health,
+    lexicon,
+    players,
+    tasks,
+    selections,
+    descriptions,
+    environments,
+    identify,
+    describe,
+    admin,
+    pages,
 )
 
 
@@ -152,6 +163,7 @@ def _lifespan(
 def _add_state(app: FastAPI, settings: Settings) -> None:
     """The in-memory limits and caches of one app."""
     app.state.submit_limiter = RateLimiter(settings.submit_rate_per_minute)
+    app.state.describe_limiter = RateLimiter(settings.describe_rate_per_minute)
     app.state.player_limiter = RateLimiter(PLAYERS_PER_MINUTE_PER_CLIENT)
     app.state.token_cache = TokenCache()
     app.state.identify_cache = AnswerCache(settings.identify_cache_size)

@@ -212,3 +212,40 @@ class ErrorOut(BaseModel):
     """Every error answer."""
 
     detail: str
+
+
+class DescribeTaskOut(BaseModel):
+    """A describe round: the environment, the target to describe and the words to use."""
+
+    environment_id: str
+    image_url: str
+    image_width: int
+    image_height: int
+    target: ObjectOutline
+    objects: list[ObjectOutline]
+    lexicon: list[str]
+
+
+class HumanDescriptionCreate(Strict):
+    """A player's description of a target: 1-4 lexicon symbols, in the player's order."""
+
+    environment_id: str = Field(min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_-]+$")
+    target: str = ObjectId
+    symbols: list[str] = Field(min_length=1, max_length=4)
+    client_id: str = Field(min_length=8, max_length=64, pattern=r"^[A-Za-z0-9_-]+$")
+
+
+class ModelReading(BaseModel):
+    """The object the serving model thinks a description means, and its probability."""
+
+    object_id: str
+    probability: float
+
+
+class HumanDescriptionOut(BaseModel):
+    """The stored description (or the first one, for a repeated client_id) and its task."""
+
+    description_id: int
+    task_id: int
+    duplicate: bool
+    model_says: ModelReading | None

@@ -1,6 +1,7 @@
 """Task assignment: which task a player sees next.
 
-1. Never a task the player has answered (selected, none or skip) before.
+1. Never a task the player has answered (selected, none or skip) before, nor one made from a
+   description the player wrote (the describe round).
 2. With probability ``gold_share``, a gold task (one with an unambiguous answer), if any is left.
 3. Otherwise the tasks with the fewest human answers, until each has ``selections_per_task``.
 4. Then the tasks where the current model and the players disagree most:
@@ -20,7 +21,12 @@ from collections import defaultdict
 import numpy as np
 from sqlalchemy.orm import Session, sessionmaker
 
-from annotation_db.queries import current_selections, human_counts_per_task, player_task_ids
+from annotation_db.queries import (
+    authored_task_ids,
+    current_selections,
+    human_counts_per_task,
+    player_task_ids,
+)
 from backend.identification.dataset import target_distribution
 from backend.services.catalog import Catalog, TaskInfo
 from backend.services.registry import ModelRegistry
@@ -92,7 +98,9 @@ def next_task(
     """The next task for ``player_id`` (None when every task is answered) and how many are done."""
     with factory() as session:
         answered = player_task_ids(session, player_id)
-        candidates = [t for t in catalog.tasks.values() if t.id not in answered]
+        # A player never identifies the object of a description they wrote themselves.
+        unseen = answered | authored_task_ids(session, player_id)
+        candidates = [t for t in catalog.tasks.values() if t.id not in unseen]
         if not candidates:
             return None, len(answered)
         rng = random.Random(f"{player_id}:{len(answered)}")

@@ -1,0 +1,226 @@
+"""The describe round: ``GET /api/describe-tasks/next`` and ``POST /api/descriptions``.
+
+A player sees an environment with one object highlighted and describes it with lexicon
+symbols. The description is stored exactly once (the client_id decides) together with the
+identification task it becomes (environment x description), which other players, never its
+author, are then assigned; their selections are training data like any other.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Sequence
+
+import numpy as np
+from fastapi import APIRouter, HTTPException, Request, status
+from fastapi.responses import JSONResponse
+from sqlalchemy.orm import Session
+from starlette.concurrency import run_in_threadpool
+
+from annotation_db.models import HumanDescription
+from annotation_db.queries import (
+    NewHumanDescription,
+    append_human_description,
+    human_description_counts,
+)
+from backend.api import errors
+from backend.api.deps import PlayerDep, PlayerIdDep, ServicesDep
+from backend.api.routes.environments import image_url, outlines
+from backend.api.routes.lexicon import serving_lexicon
+from backend.api.schemas import (
+    DescribeTaskOut,
+    HumanDescriptionCreate,
+    HumanDescriptionOut,
+)
+from backend.identification.lexicon import Lexicon
+from backend.services.bootstrap import Services
+from backend.services.catalog import EnvironmentInfo, TaskInfo
+
+router = APIRouter(prefix="/api", tags=["describe round"])
+MAX_SYMBOLS = 4
+
+
+def _order(player_id: str, environment_id: str, object_id: str) -> int:
+    """The object's place in the player's own random order (breaks coverage ties)."""
+    digest = hashlib.sha256(f"{player_id}:{environment_id}:{object_id}".encode()).digest()
+    return int.from_bytes(digest[:8], "big")
+
+
+def _described_by(session: Session, player_id: str) -> set[tuple[str, str]]:
+    rows = session.execute(
+        HumanDescription.__table__.select()
+        .with_only_columns(HumanDescription.environment_id, HumanDescription.target)
+        .where(HumanDescription.player_id == player_id)
+    )
+    return {(env, target) for env, target in rows}
+
+
+def choose_target(services: Services, player_id: str) -> tuple[EnvironmentInfo, str] | None:
+    """The (environment, object) with the fewest human descriptions, preferring ones the player
+    has not described yet; ties follow the player's own random order."""
+    with services.factory() as session:
+        counts = human_description_counts(session)
+        mine = _described_by(session, player_id)
+    pairs = [
+        (info, oid)
+        for info in services.catalog.environments.values()
+        for oid in info.object_ids
+    ]
+    if not pairs:
+        return None
+    return min(
+        pairs,
+        key=lambda p: (
+            (p[0].id, p[1]) in mine,
+            counts.get((p[0].id, p[1]), 0),
+            _order(player_id, p[0].id, p[1]),
+        ),
+    )
+
+
+def game_lexicon(services: Services) -> Lexicon:
+    """The serving model's lexicon (its unary symbols: relation words are left out for now)."""
+    return serving_lexicon(services)
+
+
+@router.get(
+    "/describe-tasks/config",
+    responses={200: {"description": "how often the game plays a describe round"}},
+)
+def describe_config(services: ServicesDep) -> dict[str, int]:
+    """``describe_every``: every n-th round of the game is a describe round (0: never)."""
+    return {"describe_every": services.settings.describe_every}
+
+
+@router.get(
+    "/describe-tasks/next",
+    response_model=DescribeTaskOut,
+    responses={404: {"description": "there is no environment yet"}},
+)
+def next_describe_task(services: ServicesDep, player: PlayerDep) -> DescribeTaskOut:
+    """An environment and a target object for the player holding X-Player-Token to describe."""
+    chosen = choose_target(services, player.id)
+    if chosen is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, errors.NO_DESCRIBE_TASK)
+    info, target = chosen
+    objects = outlines(info)
+    return DescribeTaskOut(
+        environment_id=info.id,
+        image_url=image_url(info.id),
+        image_width=info.image_width,
+        image_height=info.image_height,
+        target=next(o for o in objects if o.id == target),
+        objects=objects,
+        lexicon=list(game_lexicon(services).symbols),
+    )
+
+
+def _checked_symbols(body: HumanDescriptionCreate, lexicon: Lexicon) -> tuple[str, ...]:
+    """The symbols without repeats, in the player's order; 422 names what is wrong."""
+    words = ", ".join(lexicon.symbols)
+    unknown = [s for s in body.symbols if s not in lexicon.symbols]
+    if unknown:
+        raise _LexiconError(
+            errors.DESCRIPTION_UNKNOWN_SYMBOLS.format(unknown=", ".join(unknown), lexicon=words)
+        )
+    symbols = tuple(dict.fromkeys(body.symbols))
+    if not 1 <= len(symbols) <= MAX_SYMBOLS:
+        raise _LexiconError(errors.DESCRIPTION_SYMBOLS.format(most=MAX_SYMBOLS, lexicon=words))
+    return symbols
+
+
+class _LexiconError(ValueError):
+    """A description's symbols do not fit the lexicon (answered 422 with the lexicon)."""
+
+
+def _check_target(info: EnvironmentInfo | None, body: HumanDescriptionCreate) -> EnvironmentInfo:
+    if info is None:
+        raise HTTPException(
+            422,
+            errors.ENVIRONMENT_NOT_FOUND.format(id=body.environment_id),
+        )
+    if body.target not in info.object_ids:
+        raise HTTPException(
+            422,
+            errors.UNKNOWN_TARGET.format(
+                target=body.target, environment=info.id, objects=", ".join(info.object_ids)
+            ),
+        )
+    return info
+
+
+def _rate_limit(request: Request, player_id: str) -> None:
+    wait = request.app.state.describe_limiter.retry_after(player_id)
+    if wait:
+        raise HTTPException(
+            status.HTTP_429_TOO_MANY_REQUESTS,
+            errors.RATE_LIMITED.format(seconds=wait),
+            headers={"Retry-After": str(wait)},
+        )
+
+
+def model_reading(
+    services: Services, info: EnvironmentInfo, symbols: tuple[str, ...]
+) -> dict[str, object] | None:
+    """The object the serving model thinks ``symbols`` mean there, and its probability."""
+    served = services.registry.current
+    if served is None:
+        return None
+    p = served.model.predict_proba(info.environment, symbols)
+    best = int(np.argmax(p))
+    return {"object_id": info.object_ids[best], "probability": float(p[best])}
+
+
+def task_text(symbols: Sequence[str], lexicon: Lexicon) -> str:
+    """The task's normalised description: the symbols in lexicon order (unknown ones last)."""
+    known = set(lexicon.symbols)
+    return " ".join(sorted(symbols, key=lambda s: lexicon.index(s) if s in known else len(known)))
+
+
+def _register_task(services: Services, task_id: int, environment_id: str, text: str) -> None:
+    """Make a new task servable in this process (the catalogue is otherwise static)."""
+    if task_id not in services.catalog.tasks:
+        services.catalog.tasks[task_id] = TaskInfo(task_id, environment_id, text, False, None)
+
+
+@router.post(
+    "/descriptions",
+    response_model=HumanDescriptionOut,
+    status_code=status.HTTP_201_CREATED,
+    responses={
+        200: {"model": HumanDescriptionOut, "description": "a repeat of a stored client_id"},
+        409: {"description": "the client_id was used by another player"},
+        422: {"description": "unknown environment, target or symbol (the lexicon is listed)"},
+    },
+)
+async def submit_description(
+    body: HumanDescriptionCreate, request: Request, player_id: PlayerIdDep
+) -> JSONResponse:
+    """Store the player's description of the target and the task it becomes (exactly once)."""
+    services: Services = request.app.state.services
+    info = _check_target(services.catalog.environments.get(body.environment_id), body)
+    lexicon = game_lexicon(services)
+    try:
+        symbols = _checked_symbols(body, lexicon)
+    except _LexiconError as exc:
+        return JSONResponse(
+            {"detail": str(exc), "lexicon": list(lexicon.symbols)},
+            status_code=422,
+        )
+    _rate_limit(request, player_id)
+    text = task_text(symbols, lexicon)
+    new = NewHumanDescription(player_id, info.id, body.target, symbols, text, body.client_id)
+    row, task, duplicate = await run_in_threadpool(append_human_description, services.factory, new)
+    if duplicate and row.player_id != player_id:
+        raise HTTPException(status.HTTP_409_CONFLICT, errors.DESCRIPTION_CLIENT_ID_CONFLICT)
+    stored_info = services.catalog.environments[row.environment_id]
+    _register_task(services, task.id, row.environment_id, task_text(row.symbols, lexicon))
+    return JSONResponse(
+        {
+            "description_id": row.id,
+            "task_id": task.id,
+            "duplicate": duplicate,
+            "model_says": model_reading(services, stored_info, tuple(row.symbols)),
+        },
+        status_code=status.HTTP_200_OK if duplicate else status.HTTP_201_CREATED,
+    )
