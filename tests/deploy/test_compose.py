@@ -104,7 +104,7 @@ def test_backend_runs_two_replicas_on_the_database(compose: dict[str, Any]) -> N
 
 def published_ports(service: dict[str, Any]) -> list[int]:
     """The host ports a service publishes ("8000-8001:8000" is 8000 and 8001)."""
-    ports = []
+    ports: list[int] = []
     for mapping in service.get("ports", []):
         host = str(mapping).rsplit(":", 1)[0]
         first, _, last = host.partition("-")

@@ -69,7 +69,7 @@ def test_retrain_requested_on_both_replicas_runs_once_and_both_serve_it(
     two_replicas: list[LiveServer], scalar: Callable[[str], object]
 ) -> None:
     """Two jobs (one per replica): each claimed by one process; both replicas swap it in."""
-    versions_before = scalar("SELECT count(*) FROM model_versions")
+    versions_before = int(str(scalar("SELECT count(*) FROM model_versions")))
     old = {httpx.get(f"{s.url}/health", timeout=10).json()["model_version"] for s in two_replicas}
     job_ids = request_retrain_on_both(two_replicas)
     jobs = wait_for_jobs(two_replicas[1], job_ids)
