@@ -1,11 +1,12 @@
 // The annotation game: one task at a time, click every object that could be meant.
 import { ApiError, requestWithRetry } from "./api.js";
+import { fetchDescribeEvery, initDescribeRound, startDescribeRound } from "./describe.js";
 import { setText, showOnly } from "./dom.js";
 import { clientToImage, hitTest, viewBox } from "./geometry.js";
 import { PIXEL_CENTRE, drawOutlines, fitCanvas } from "./outlines.js";
 import { uuid4 } from "./uuid.js";
 
-const SECTIONS = ["start", "play-area", "done"];
+const SECTIONS = ["start", "play-area", "describe-area", "done"];
 const PLAYER_KEY = "deixis.player";
 const TAP_SLOP_PX = 10; // a pointer that moved further than this was a drag or scroll, not a click
 const TOLERANCE_PX = { touch: 14, pen: 8, mouse: 3 }; // how near an outline a click may land
@@ -24,6 +25,8 @@ const state = {
   pointer: null, // the pointerdown that may become a click
   pending: null, // {key, clientId} of a submit whose answer never arrived
   view: null, // the part of the image shown, {x, y, width, height} in image pixels
+  round: 0, // rounds started on this page (identification and describe)
+  describeEvery: 0, // every n-th round is a describe round (0: never), from the server
 };
 
 // ---- player identity (token kept in localStorage) -------------------------
@@ -134,8 +137,28 @@ function restartAfterAuthError() {
 
 // ---- tasks -----------------------------------------------------------------
 
-/** Fetch the next task and show it, or the end screen when there are none left. */
+/** The next round: every describeEvery-th one is a describe round, the others identification. */
 async function loadNextTask() {
+  state.round += 1;
+  if (state.describeEvery > 0 && state.round % state.describeEvery === 0) {
+    state.task = null;
+    clearError();
+    const hooks = {
+      headers: playerHeaders,
+      show: () => showOnly(SECTIONS, "describe-area"),
+      onDone: loadNextTask,
+      onAuthError: restartAfterAuthError,
+      showError,
+      showNotice,
+      clearError,
+    };
+    if (await startDescribeRound(hooks)) return;
+  }
+  await loadIdentificationTask();
+}
+
+/** Fetch the next identification task and show it, or the end screen when there are none left. */
+async function loadIdentificationTask() {
   setBusy(true);
   try {
     const { body } = await requestWithRetry("/api/tasks/next", { headers: playerHeaders() }, {
@@ -476,6 +499,8 @@ function init() {
   overlay.addEventListener("pointerleave", onPointerLeave);
   document.addEventListener("keydown", onKeyDown);
   new ResizeObserver(layoutOverlay).observe($("stage"));
+  initDescribeRound();
+  fetchDescribeEvery().then((every) => (state.describeEvery = every));
   showStart();
 }
 
