@@ -433,3 +433,15 @@ def human_description_counts(session: Session) -> dict[tuple[str, str], int]:
 def all_human_descriptions(session: Session) -> Sequence[HumanDescription]:
     """Every human description, oldest first."""
     return session.scalars(select(HumanDescription).order_by(HumanDescription.id)).all()
+
+
+def tasks_after(session: Session, task_id: int) -> list[tuple[int, str, str, bool, Any]]:
+    """Tasks with an id above ``task_id`` as (id, environment, description text, gold flag,
+    gold answer), without loading their environments (tasks other processes added)."""
+    rows = session.execute(
+        select(Task.id, Task.environment_id, Description.text, Task.is_gold, Task.gold_answer)
+        .join(Description, Description.id == Task.description_id)
+        .where(Task.id > task_id)
+        .order_by(Task.id)
+    )
+    return [tuple(row) for row in rows]  # type: ignore[misc]

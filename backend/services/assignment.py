@@ -26,6 +26,7 @@ from annotation_db.queries import (
     current_selections,
     human_counts_per_task,
     player_task_ids,
+    tasks_after,
 )
 from backend.identification.dataset import target_distribution
 from backend.services.catalog import Catalog, TaskInfo
@@ -86,6 +87,24 @@ def _disagreements(session: Session, catalog: Catalog, registry: ModelRegistry) 
     return scores
 
 
+#: How far below the newest known task id a sync looks for tasks committed late.
+SYNC_LOOKBACK_IDS = 20
+
+
+def sync_new_tasks(session: Session, catalog: Catalog) -> int:
+    """Add the tasks other processes stored since the catalogue was read (describe rounds make
+    tasks); returns how many were added. One indexed query on the tasks' primary key."""
+    # Ids may commit out of order on PostgreSQL (sequences): look back a little.
+    newest = max(catalog.tasks, default=0) - SYNC_LOOKBACK_IDS
+    added = 0
+    for task_id, environment_id, text, is_gold, gold in tasks_after(session, newest):
+        if environment_id in catalog.environments and task_id not in catalog.tasks:
+            answer = tuple(gold) if gold else None
+            catalog.tasks[task_id] = TaskInfo(task_id, environment_id, text, is_gold, answer)
+            added += 1
+    return added
+
+
 def next_task(
     factory: sessionmaker[Session],
     catalog: Catalog,
@@ -97,6 +116,7 @@ def next_task(
 ) -> tuple[TaskInfo | None, int]:
     """The next task for ``player_id`` (None when every task is answered) and how many are done."""
     with factory() as session:
+        sync_new_tasks(session, catalog)
         answered = player_task_ids(session, player_id)
         # A player never identifies the object of a description they wrote themselves.
         unseen = answered | authored_task_ids(session, player_id)

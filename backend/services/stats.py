@@ -11,11 +11,15 @@ from sqlalchemy.orm import Session
 from annotation_db.models import Player
 from annotation_db.queries import (
     active_model_version,
+    all_human_descriptions,
     current_selections,
     description_counts,
     gold_accuracy_per_player,
 )
+from backend.identification.describe import describe
+from backend.identification.model import IdentificationModel
 from backend.services.agreement import Answer, krippendorff_alpha, mean_pairwise_jaccard
+from backend.services.catalog import Catalog
 
 
 def _agreement(session: Session, synthetic: bool) -> dict[str, Any]:
@@ -83,3 +87,56 @@ def admin_stats(session: Session) -> dict[str, Any]:
         "model_version": model.version if model is not None else None,
         "cross_validation": metrics.get("cross_validation"),
     }
+
+
+def _success(
+    answers: list[tuple[str, frozenset[str]]], target: str, author: str | None = None
+) -> dict[str, Any]:
+    """How many people (not the author) identified the description, and the share whose
+    selection includes the target."""
+    picks = [chosen for player, chosen in answers if player != author]
+    correct = sum(target in chosen for chosen in picks)
+    return {
+        "selections": len(picks),
+        "correct": correct,
+        "share": correct / len(picks) if picks else None,
+    }
+
+
+def _best_first(row: dict[str, Any]) -> tuple[bool, float, int]:
+    return (row["share"] is None, -(row["share"] or 0.0), -row["selections"])
+
+
+def description_success(
+    session: Session, catalog: Catalog, model: IdentificationModel | None
+) -> list[dict[str, Any]]:
+    """Per environment, the model's best generated description of every object and every
+    human description, with the share of people's selections that include the target; rows
+    are ordered by environment, then most often identified correctly first."""
+    answers: dict[int, list[tuple[str, frozenset[str]]]] = defaultdict(list)
+    for s in current_selections(session, synthetic=False):
+        answers[s.task_id].append((s.player_id, frozenset(s.selected)))
+    task_of = {(t.environment_id, frozenset(t.symbols)): t.id for t in catalog.tasks.values()}
+    rows: dict[str, list[dict[str, Any]]] = defaultdict(list)
+    for h in all_human_descriptions(session):
+        text = catalog.tasks[h.task_id].description if h.task_id in catalog.tasks else " ".join(
+            h.symbols
+        )
+        rows[h.environment_id].append(
+            {"source": "human", "target": h.target, "description": text, "task_id": h.task_id}
+            | _success(answers.get(h.task_id, []), h.target, author=h.player_id)
+        )
+    if model is not None:
+        for info in catalog.environments.values():
+            for target in info.object_ids:
+                best = describe(model, info.environment, target, top_k=1)[0]
+                task_id = task_of.get((info.id, frozenset(best.symbols)))
+                rows[info.id].append(
+                    {"source": "generated", "target": target, "description": best.text,
+                     "task_id": task_id} | _success(answers.get(task_id or -1, []), target)
+                )
+    return [
+        {"environment_id": env} | row
+        for env in sorted(rows)
+        for row in sorted(rows[env], key=_best_first)
+    ]

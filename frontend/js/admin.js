@@ -104,6 +104,29 @@ async function refresh() {
   state.stats = stats;
   renderStats(stats);
   renderModels(models);
+  await renderDescribeRound();
+}
+
+const DESCRIBE_ROUND_COLUMNS = [
+  { key: "environment_id", label: "environment" },
+  { key: "source", label: "written by", format: (v) => (v === "human" ? "a player" : "the model") },
+  { key: "target", label: "target" },
+  { key: "description", label: "description" },
+  { key: "selections", label: "selections", numeric: true },
+  { key: "correct", label: "with the target", numeric: true },
+  { key: "share", label: "share correct", numeric: true, format: (v) => percent(v) },
+];
+
+/** The describe round's table: generated and human descriptions, how often identified correctly. */
+async function renderDescribeRound() {
+  const target = $("describe-round-table");
+  try {
+    const { body } = await adminRequest("/api/admin/description-stats");
+    replaceChildren(target, table(body.rows, DESCRIBE_ROUND_COLUMNS, { className: "describe-round", empty: "No descriptions yet." }));
+  } catch (error) {
+    if (error instanceof ApiError && (error.status === 401 || error.status === 403)) throw error;
+    replaceChildren(target, el("p", { class: "small" }, `Could not load this table: ${error.message}`));
+  }
 }
 
 /** The first of the given keys the object has (not undefined). */

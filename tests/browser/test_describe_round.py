@@ -151,3 +151,37 @@ def test_describe_round_at_phone_width_with_touch(
         assert np.isclose(overlay["width"], stage["width"], atol=1)
     finally:
         context.close()
+
+
+def test_admin_page_shows_how_often_descriptions_were_identified(
+    page: Any, describe_server: Any, screenshot_dir: Path
+) -> None:
+    api = page.request
+    author = api.post(describe_server.url + "/api/players", data={}).json()["token"]
+    reader = api.post(describe_server.url + "/api/players", data={}).json()["token"]
+    task = api.get(
+        describe_server.url + "/api/describe-tasks/next", headers={"X-Player-Token": author}
+    ).json()
+    words = [task["lexicon"][1], task["lexicon"][3], task["lexicon"][12]]
+    made = api.post(describe_server.url + "/api/descriptions", headers={"X-Player-Token": author},
+                    data={"environment_id": task["environment_id"], "target": task["target"]["id"],
+                          "symbols": words, "client_id": "admin-table-test-1"}).json()
+    answer = {"task_id": made["task_id"], "outcome": "selected",
+              "selected": [task["target"]["id"]], "client_id": "admin-table-test-2"}
+    posted = api.post(describe_server.url + "/api/selections",
+                      headers={"X-Player-Token": reader}, data=answer)
+    assert posted.status == 201
+
+    page.goto(describe_server.url + "/admin")
+    page.fill("#admin-token", describe_server.settings.admin_token)
+    page.click("#login-button")
+    page.wait_for_selector("#describe-round-table table")
+    headers = page.locator("#describe-round-table th").all_inner_texts()
+    assert headers[:4] == ["environment", "written by", "target", "description"]
+    rows = page.locator("#describe-round-table tbody tr")
+    texts = [row.split("\t") for row in rows.all_inner_texts()]
+    ours = [t for t in texts if t[1] == "a player" and t[2] == task["target"]["id"]
+            and set(t[3].split()) == set(words)]
+    assert ours and ours[0][4:] == ["1", "1", "100.0 %"]
+    assert any(t[1] == "the model" for t in texts), "generated descriptions are listed too"
+    page.locator("#describe-round").screenshot(path=str(screenshot_dir / "admin-describe.png"))

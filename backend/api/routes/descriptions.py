@@ -24,7 +24,7 @@ from annotation_db.queries import (
     human_description_counts,
 )
 from backend.api import errors
-from backend.api.deps import PlayerDep, PlayerIdDep, ServicesDep
+from backend.api.deps import AdminDep, PlayerDep, PlayerIdDep, ServicesDep, SessionDep
 from backend.api.routes.environments import image_url, outlines
 from backend.api.routes.lexicon import serving_lexicon
 from backend.api.schemas import (
@@ -33,8 +33,10 @@ from backend.api.schemas import (
     HumanDescriptionOut,
 )
 from backend.identification.lexicon import Lexicon
+from backend.services.assignment import sync_new_tasks
 from backend.services.bootstrap import Services
-from backend.services.catalog import EnvironmentInfo, TaskInfo
+from backend.services.catalog import EnvironmentInfo
+from backend.services.stats import description_success
 
 router = APIRouter(prefix="/api", tags=["describe round"])
 MAX_SYMBOLS = 4
@@ -177,10 +179,12 @@ def task_text(symbols: Sequence[str], lexicon: Lexicon) -> str:
     return " ".join(sorted(symbols, key=lambda s: lexicon.index(s) if s in known else len(known)))
 
 
-def _register_task(services: Services, task_id: int, environment_id: str, text: str) -> None:
-    """Make a new task servable in this process (the catalogue is otherwise static)."""
-    if task_id not in services.catalog.tasks:
-        services.catalog.tasks[task_id] = TaskInfo(task_id, environment_id, text, False, None)
+def _store(services: Services, new: NewHumanDescription) -> tuple[HumanDescription, int, bool]:
+    """Store the description and make its task servable here at once: (row, task id, duplicate)."""
+    row, task, duplicate = append_human_description(services.factory, new)
+    with services.factory() as session:
+        sync_new_tasks(session, services.catalog)
+    return row, task.id, duplicate
 
 
 @router.post(
@@ -210,17 +214,29 @@ async def submit_description(
     _rate_limit(request, player_id)
     text = task_text(symbols, lexicon)
     new = NewHumanDescription(player_id, info.id, body.target, symbols, text, body.client_id)
-    row, task, duplicate = await run_in_threadpool(append_human_description, services.factory, new)
+    row, task_id, duplicate = await run_in_threadpool(_store, services, new)
     if duplicate and row.player_id != player_id:
         raise HTTPException(status.HTTP_409_CONFLICT, errors.DESCRIPTION_CLIENT_ID_CONFLICT)
     stored_info = services.catalog.environments[row.environment_id]
-    _register_task(services, task.id, row.environment_id, task_text(row.symbols, lexicon))
     return JSONResponse(
         {
             "description_id": row.id,
-            "task_id": task.id,
+            "task_id": task_id,
             "duplicate": duplicate,
             "model_says": model_reading(services, stored_info, tuple(row.symbols)),
         },
         status_code=status.HTTP_200_OK if duplicate else status.HTTP_201_CREATED,
     )
+
+
+@router.get("/admin/description-stats", dependencies=[AdminDep])
+def description_stats(services: ServicesDep, session: SessionDep) -> dict[str, object]:
+    """Per environment: generated (current model) and human descriptions, with how often
+    people identified the target from them (share of selections that include it)."""
+    served = services.registry.current
+    return {
+        "model_version": served.version if served is not None else None,
+        "rows": description_success(
+            session, services.catalog, served.model if served is not None else None
+        ),
+    }

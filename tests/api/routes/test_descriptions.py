@@ -207,3 +207,59 @@ def test_the_description_becomes_a_task_for_others_never_its_author(
         )
         snapshot = training_snapshot(session, include_synthetic=False)
     assert selection.json()["selection_id"] in snapshot.selection_ids
+
+
+def test_admin_description_stats_count_others_selections_of_the_target(
+    client: TestClient, player: dict[str, str], services: Services, admin: dict[str, str]
+) -> None:
+    from backend.identification.describe import describe
+
+    assert client.get("/api/admin/description-stats").status_code == 401
+    task = describe_task(client, player)
+    target = task["target"]["id"]
+    symbols = task["lexicon"][:3]
+    made = post(client, player, environment_id=task["environment_id"], target=target,
+                symbols=symbols).json()
+    others = [o["id"] for o in task["objects"] if o["id"] != target]
+    answers = [(new_player(client, "hit"), [target, others[0]]), (new_player(client, "miss"),
+               [others[0]]), (player, [target])]  # the author's own answer is not counted
+    for who, selected in answers:
+        body = {"task_id": made["task_id"], "outcome": "selected", "selected": selected,
+                "client_id": str(uuid.uuid4())}
+        assert client.post("/api/selections", headers=who, json=body).status_code == 201
+
+    stats = client.get("/api/admin/description-stats", headers=admin).json()
+    rows = stats["rows"]
+    human = [r for r in rows if r["source"] == "human"]
+    assert human == [{
+        "environment_id": task["environment_id"], "source": "human", "target": target,
+        "description": services.catalog.tasks[made["task_id"]].description,
+        "task_id": made["task_id"], "selections": 2, "correct": 1, "share": 0.5,
+    }]
+    model = served_model(services)
+    generated = {(r["environment_id"], r["target"]): r for r in rows if r["source"] == "generated"}
+    for info in services.catalog.environments.values():
+        for oid in info.object_ids:
+            best = describe(model, info.environment, oid, top_k=1)[0]
+            assert generated[(info.id, oid)]["description"] == best.text
+    envs = [r["environment_id"] for r in rows]
+    assert envs == sorted(envs)
+    for env in set(envs):
+        shares = [r["share"] for r in rows if r["environment_id"] == env and r["share"] is not None]
+        assert shares == sorted(shares, reverse=True)
+
+
+def test_a_second_server_on_the_same_store_serves_the_new_task(
+    client: TestClient, player: dict[str, str], settings: Any
+) -> None:
+    from backend.api.main import create_app
+
+    with TestClient(create_app(settings)) as replica:  # started before the description exists
+        task = describe_task(client, player)
+        made = post(client, player, environment_id=task["environment_id"],
+                    target=task["target"]["id"], symbols=task["lexicon"][:3]).json()
+        reader = new_player(replica, "elsewhere")
+        assert _tasks_until(replica, reader, made["task_id"])
+        answer = {"task_id": made["task_id"], "outcome": "selected",
+                  "selected": [task["target"]["id"]], "client_id": str(uuid.uuid4())}
+        assert replica.post("/api/selections", headers=reader, json=answer).status_code == 201
