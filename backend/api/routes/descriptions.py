@@ -14,6 +14,7 @@ from collections.abc import Sequence
 import numpy as np
 from fastapi import APIRouter, HTTPException, Request, status
 from fastapi.responses import JSONResponse
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
@@ -49,10 +50,11 @@ def _order(player_id: str, environment_id: str, object_id: str) -> int:
 
 
 def _described_by(session: Session, player_id: str) -> set[tuple[str, str]]:
+    """The (environment, object) pairs the player has described."""
     rows = session.execute(
-        HumanDescription.__table__.select()
-        .with_only_columns(HumanDescription.environment_id, HumanDescription.target)
-        .where(HumanDescription.player_id == player_id)
+        select(HumanDescription.environment_id, HumanDescription.target).where(
+            HumanDescription.player_id == player_id
+        )
     )
     return {(env, target) for env, target in rows}
 
