@@ -7,6 +7,7 @@ import asyncio
 import numpy as np
 from fastapi import APIRouter, HTTPException, Request, status
 from fastapi.responses import JSONResponse
+from starlette.concurrency import run_in_threadpool
 
 from annotation_db.queries import NewSelection
 from backend.api import errors
@@ -14,6 +15,7 @@ from backend.api.deps import PlayerIdDep
 from backend.api.routes.tasks import progress
 from backend.api.schemas import SelectionCreate, SelectionOut
 from backend.services.agreement import jaccard
+from backend.services.assignment import sync_new_tasks
 from backend.services.bootstrap import Services
 from backend.services.catalog import TaskInfo
 
@@ -57,6 +59,13 @@ def _check_objects(services: Services, task: TaskInfo, selected: list[str]) -> N
         )
 
 
+def _task_stored_elsewhere(services: Services, task_id: int) -> TaskInfo | None:
+    """Pick up the tasks other processes stored (describe rounds make tasks), then look again."""
+    with services.factory() as session:
+        sync_new_tasks(session, services.catalog)
+    return services.catalog.tasks.get(task_id)
+
+
 def _rate_limit(request: Request, player_id: str) -> None:
     wait = request.app.state.submit_limiter.retry_after(player_id)
     if wait:
@@ -83,6 +92,8 @@ async def submit_selection(
     """
     services: Services = request.app.state.services
     task = services.catalog.tasks.get(body.task_id)
+    if task is None:  # perhaps a task another replica stored since this one read its catalogue
+        task = await run_in_threadpool(_task_stored_elsewhere, services, body.task_id)
     if task is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, errors.TASK_NOT_FOUND)
     _check_objects(services, task, body.selected)

@@ -263,3 +263,21 @@ def test_a_second_server_on_the_same_store_serves_the_new_task(
         answer = {"task_id": made["task_id"], "outcome": "selected",
                   "selected": [task["target"]["id"]], "client_id": str(uuid.uuid4())}
         assert replica.post("/api/selections", headers=reader, json=answer).status_code == 201
+
+
+def test_a_replica_accepts_answers_to_a_task_it_has_not_served_yet(
+    client: TestClient, player: dict[str, str], settings: Any
+) -> None:
+    """Behind a load balancer the submit may reach a replica that never listed the task."""
+    from backend.api.main import create_app
+
+    with TestClient(create_app(settings)) as replica:  # its catalogue predates the task
+        task = describe_task(client, player)
+        made = post(client, player, environment_id=task["environment_id"],
+                    target=task["target"]["id"], symbols=task["lexicon"][:2]).json()
+        reader = new_player(replica, "balanced")
+        answer = {"task_id": made["task_id"], "outcome": "selected",
+                  "selected": [task["target"]["id"]], "client_id": str(uuid.uuid4())}
+        assert replica.post("/api/selections", headers=reader, json=answer).status_code == 201
+        unknown = {**answer, "task_id": 10**6, "client_id": str(uuid.uuid4())}
+        assert replica.post("/api/selections", headers=reader, json=unknown).status_code == 404
