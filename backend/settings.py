@@ -53,7 +53,7 @@ class Settings(BaseSettings):
         "per model version (0: compute every time)"
     )
     describe_every: int = Field(
-        0, ge=0, description="every n-th round of the game is a describe round, e.g. 4 (0: never)"
+        4, ge=0, description="every n-th round of the game is a describe round (0: never)"
     )
     describe_rate_per_minute: int = Field(
         30, ge=1, description="descriptions a player may submit per minute (429 above)"

@@ -88,6 +88,7 @@ def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer
         seed_source="fixture",
         gold_share=0.0,
         player_goal=PLAYER_GOAL,
+        describe_every=0,  # these tests play identify rounds; test_describe_round.py has its own
     )
     port = free_port()
     config = uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning")

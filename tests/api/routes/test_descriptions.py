@@ -281,3 +281,11 @@ def test_a_replica_accepts_answers_to_a_task_it_has_not_served_yet(
         assert replica.post("/api/selections", headers=reader, json=answer).status_code == 201
         unknown = {**answer, "task_id": 10**6, "client_id": str(uuid.uuid4())}
         assert replica.post("/api/selections", headers=reader, json=unknown).status_code == 404
+
+
+def test_the_game_alternates_describe_rounds_by_default(client: TestClient) -> None:
+    from backend.settings import Settings
+
+    assert Settings().describe_every == 4
+    body = client.get("/api/describe-tasks/config").json()
+    assert set(body) == {"describe_every"} and body["describe_every"] >= 0
