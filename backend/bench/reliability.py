@@ -61,7 +61,7 @@ def seed_data_dir(data_dir: Path, admin_token: str) -> Path:
     from backend.services.bootstrap import start_services
     from backend.settings import Settings
 
-    settings = Settings(data_dir=data_dir, seed_source="fixture", admin_token=admin_token)  # type: ignore[call-arg]
+    settings = Settings(data_dir=data_dir, seed_source="fixture", admin_token=admin_token)
     start_services(settings, say=lambda _m: None).close()
     return data_dir
 
