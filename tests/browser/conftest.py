@@ -72,28 +72,27 @@ def _wait_until_healthy(url: str, thread: threading.Thread) -> None:
     raise RuntimeError(f"the backend did not answer /health within {STARTUP_TIMEOUT_S:.0f} s")
 
 
-@pytest.fixture(scope="session")
-def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
-    """The real app on a free loopback port, seeded with the backend's small fixture bundle."""
+def serve_in_thread(data_dir: Path, name: str, **overrides: Any) -> Iterator[LiveServer]:
+    """The real app under uvicorn in a thread on a free loopback port, seeded with the
+    backend's small fixture bundle; ``overrides`` are Settings fields."""
     import uvicorn
 
     from backend.api.main import create_app
     from backend.settings import Settings
 
-    data_dir = tmp_path_factory.mktemp("browser-data")
-    settings = Settings(
-        data_dir=data_dir,
-        database_url=f"sqlite:///{data_dir / 'deixis.db'}",
-        admin_token=ADMIN_TOKEN,
-        seed_source="fixture",
-        gold_share=0.0,
-        player_goal=PLAYER_GOAL,
-        describe_every=0,  # these tests play identify rounds; test_describe_round.py has its own
-    )
+    fields: dict[str, Any] = {
+        "data_dir": data_dir,
+        "database_url": f"sqlite:///{data_dir / 'deixis.db'}",
+        "admin_token": ADMIN_TOKEN,
+        "seed_source": "fixture",
+        "gold_share": 0.0,
+        **overrides,
+    }
+    settings = Settings(**fields)
     port = free_port()
     config = uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning")
     server = uvicorn.Server(config)
-    thread = threading.Thread(target=server.run, name="browser-test-backend", daemon=True)
+    thread = threading.Thread(target=server.run, name=name, daemon=True)
     thread.start()
     url = f"http://127.0.0.1:{port}"
     try:
@@ -102,6 +101,17 @@ def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer
     finally:
         server.should_exit = True
         thread.join(timeout=15)
+
+
+@pytest.fixture(scope="session")
+def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+    """The real app on a free loopback port, seeded with the backend's small fixture bundle."""
+    yield from serve_in_thread(
+        tmp_path_factory.mktemp("browser-data"),
+        "browser-test-backend",
+        player_goal=PLAYER_GOAL,
+        describe_every=0,  # these tests play identify rounds; test_describe_round.py has its own
+    )
 
 
 @pytest.fixture(scope="module")

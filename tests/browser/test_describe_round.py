@@ -4,7 +4,6 @@ object with word chips, submits and sees which object the model thinks is meant.
 from __future__ import annotations
 
 import json
-import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -20,33 +19,13 @@ DESCRIBE_EVERY = 3
 @pytest.fixture(scope="module")
 def describe_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
     """The real app with describe rounds on (every 3rd round), like conftest's live_server."""
-    import uvicorn
+    from tests.browser.conftest import serve_in_thread
 
-    from backend.api.main import create_app
-    from backend.settings import Settings
-    from tests.browser.conftest import ADMIN_TOKEN, LiveServer, _wait_until_healthy, free_port
-
-    data_dir = tmp_path_factory.mktemp("describe-data")
-    settings = Settings(
-        data_dir=data_dir,
-        database_url=f"sqlite:///{data_dir / 'deixis.db'}",
-        admin_token=ADMIN_TOKEN,
-        seed_source="fixture",
-        gold_share=0.0,
+    yield from serve_in_thread(
+        tmp_path_factory.mktemp("describe-data"),
+        "describe-test-backend",
         describe_every=DESCRIBE_EVERY,
     )
-    port = free_port()
-    config = uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning")
-    server = uvicorn.Server(config)
-    thread = threading.Thread(target=server.run, name="describe-test-backend", daemon=True)
-    thread.start()
-    url = f"http://127.0.0.1:{port}"
-    try:
-        _wait_until_healthy(url, thread)
-        yield LiveServer(url, settings)
-    finally:
-        server.should_exit = True
-        thread.join(timeout=15)
 
 
 def play_until_describe_round(page: Any, server: Any, tap: bool = False) -> dict[str, Any]:
