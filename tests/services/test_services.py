@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import stat
 import threading
 from pathlib import Path
@@ -129,7 +130,8 @@ def test_current_model_reads_the_active_version(services: Services, tmp_path: Pa
 
 
 @pytest.mark.slow
-def test_sim_seed_stores_the_22_paper_environments(tmp_path: Path) -> None:
+def test_sim_seed_stores_the_22_paper_environments(tmp_path: Path, seed_data_dir: Path) -> None:
+    shutil.copytree(seed_data_dir, tmp_path, dirs_exist_ok=True)  # the seed cache, built once
     services = start_services(Settings(data_dir=tmp_path, seed_source="sim"), say=lambda _m: None)
     try:
         envs = services.catalog.environments

@@ -17,8 +17,9 @@ from sim.scene import load_scene, paper_scene_paths
 
 
 @pytest.fixture(scope="module")
-def data_dir(tmp_path_factory):
-    return tmp_path_factory.mktemp("seed-data")
+def data_dir(seed_data_dir):
+    """The session's seed cache (built once for every test that needs the seed data)."""
+    return seed_data_dir
 
 
 @pytest.fixture(scope="module")
