@@ -40,6 +40,13 @@ class ExtractionParams:
     footprint_margin: float = 0.005  # a component on another's footprint (this wider) is part of it
     extrude_to_table: bool = True  # add each cluster's footprint on the plane to its hull
     exclude_others: bool = True  # leave pixels of other objects out of each hull mask
+    split_stacks: bool = True  # split a cluster at a ledge into the blocks of a stack
+    flat_tolerance: float = 0.0005  # a pixel is on a horizontal face if its neighbours above
+    # and below in the image are this close in height
+    min_ledge_pixels: int = 15  # a horizontal level of a cluster has at least this many pixels
+    level_gap: float = 0.002  # horizontal pixels this far apart in height are different levels
+    min_step: float = 0.008  # a ledge lies at least this far below the next level up
+    ledge_margin: float = 0.0005  # points this far above a ledge belong to the block on it
     seed: int = 0  # RANSAC's random stream
 
 
@@ -337,6 +344,97 @@ def _on_footprint(part: np.ndarray, whole: np.ndarray, params: ExtractionParams)
     return bool(inside.mean() >= 0.9)
 
 
+@dataclass(frozen=True)
+class Layers:
+    """Per point: the height of what its object stands on and that support's label (-1: table)."""
+
+    floors: np.ndarray  # (N,) metres above the table plane
+    supports: np.ndarray  # (N,) cluster label of the block below, -1 on the table
+
+
+def _flat_pixels(
+    shape: tuple[int, int], us: np.ndarray, vs: np.ndarray, heights: np.ndarray, tolerance: float
+) -> np.ndarray:
+    """Which pixels lie on a horizontal face: their neighbours above and below in the image are
+    at the same height (on a side face the height changes by millimetres from row to row)."""
+    image = np.full(shape, np.nan, dtype=np.float32)
+    image[vs, us] = heights
+    above = image[np.maximum(vs - 1, 0), us]
+    below = image[np.minimum(vs + 1, shape[0] - 1), us]
+    return (np.abs(above - heights) < tolerance) & (np.abs(below - heights) < tolerance)
+
+
+def _levels(flat_heights: np.ndarray, params: ExtractionParams) -> list[float]:
+    """The heights of a cluster's horizontal faces (the top of each group), lowest first.
+
+    Horizontal pixels group by height (gaps of ``level_gap`` or more part them); a group of at
+    least ``min_ledge_pixels`` is a level, kept if it lies ``min_step`` above the last one.
+    """
+    ordered = np.sort(flat_heights)
+    cuts = np.nonzero(np.diff(ordered) >= params.level_gap)[0] + 1
+    levels: list[float] = []
+    for group in np.split(ordered, cuts):
+        if group.size >= params.min_ledge_pixels and (
+            not levels or group[-1] - levels[-1] >= params.min_step
+        ):
+            levels.append(float(group[-1]))
+    return levels
+
+
+def _stack_candidates(labels: np.ndarray, heights: np.ndarray, min_step: float) -> np.ndarray:
+    """Labels whose horizontal pixels (``labels``, ``heights``) span ``min_step`` or more."""
+    if labels.size == 0:
+        return labels
+    top = np.full(int(labels.max()) + 1, -np.inf)
+    low = np.full(top.size, np.inf)
+    np.maximum.at(top, labels, heights)
+    np.minimum.at(low, labels, heights)
+    return np.nonzero(top - low >= min_step)[0]
+
+
+def _split_stacks(
+    shape: tuple[int, int],
+    us: np.ndarray,
+    vs: np.ndarray,
+    points: np.ndarray,
+    heights: np.ndarray,
+    labels: np.ndarray,
+    plane: TablePlane,
+    params: ExtractionParams,
+) -> tuple[np.ndarray, Layers]:
+    """Split clusters that are stacks of blocks at their ledges; new labels and the layers.
+
+    A block on a bigger one leaves a ledge: part of the lower block's top face, a horizontal
+    level below the cluster's top. The points above a ledge are the upper block's if they stand
+    on the ledge's footprint (two blocks side by side in one cluster do not). A block that
+    covers its support's top face entirely leaves no ledge and stays merged with it.
+    """
+    labels = labels.copy()
+    floors = np.zeros(labels.size)
+    supports = np.full(labels.size, -1, dtype=labels.dtype)
+    flat = _flat_pixels(shape, us, vs, heights, params.flat_tolerance) & (labels >= 0)
+    next_label = int(labels.max()) + 1
+    for label in _stack_candidates(labels[flat], heights[flat], params.min_step):
+        members = np.nonzero(labels == label)[0]
+        below = int(label)
+        for ledge in _levels(heights[members[flat[members]]], params)[:-1]:
+            upper = members[heights[members] > ledge + params.ledge_margin]
+            rim = members[flat[members] & (np.abs(heights[members] - ledge) < params.level_gap)]
+            if upper.size < params.min_cluster_pixels or not _on_footprint(
+                _in_plane(points[upper], plane), _in_plane(points[rim], plane), params
+            ):
+                continue
+            labels[upper], floors[upper], supports[upper] = next_label, ledge, below
+            members, below = upper, next_label
+            next_label += 1
+    return labels, Layers(floors, supports)
+
+
+def _in_plane(points: np.ndarray, plane: TablePlane) -> np.ndarray:
+    """Camera-frame points in the table plane's 2D basis, float32."""
+    return _transform(points, plane.basis.T).astype(np.float32)
+
+
 def _strips(labels: np.ndarray, counts: np.ndarray, us: np.ndarray, vs: np.ndarray) -> np.ndarray:
     """Which components are thin strips: about as many pixels as their bounding box is long.
 
@@ -378,27 +476,28 @@ def _hull_mask(
 
 def _footprint_pixels(
     frame: Frame,
-    us: np.ndarray,
-    vs: np.ndarray,
     points: np.ndarray,
     heights: np.ndarray,
     labels: np.ndarray,
+    layers: Layers,
     label_image: np.ndarray,
     plane: TablePlane,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Image points of every point dropped onto the plane, and whether each may join its hull.
+    """Image points of every point dropped onto what it stands on, and whether each may join
+    its hull.
 
-    A dropped point may join its own cluster's hull where the image shows the table (the bottom
-    few millimetres of a block, under ``height_margin``) or the cluster itself, not where another
+    A point drops onto the table, or in a stack onto the top of the block below. A dropped point
+    may join its own cluster's hull where the image shows the table (the bottom few millimetres
+    of a block, under ``height_margin``), the cluster itself or its support, not where another
     cluster stands in front of it.
     """
     cam = frame.camera
-    feet = points - heights[:, None] * plane.normal
+    feet = points - (heights - layers.floors)[:, None] * plane.normal
     uv = feet[:, :2] / feet[:, 2:3] * cam.focal_px + np.array([cam.width / 2, cam.height / 2])
     cols = np.clip(uv[:, 0].astype(np.int64), 0, cam.width - 1)
     rows = np.clip(uv[:, 1].astype(np.int64), 0, cam.height - 1)
     seen = label_image[rows, cols]
-    return uv, (seen == -1) | (seen == labels)
+    return uv, (seen == -1) | (seen == labels) | (seen == layers.supports)
 
 
 def _row_extremes(us: np.ndarray, vs: np.ndarray, labels: np.ndarray) -> np.ndarray:
@@ -410,15 +509,20 @@ def _row_extremes(us: np.ndarray, vs: np.ndarray, labels: np.ndarray) -> np.ndar
     return np.unique(np.concatenate([order[starts], order[ends]]))
 
 
-def _features_3d(world: np.ndarray, heights: np.ndarray) -> np.ndarray:
-    """height_3d, extent_long, extent_short, volume, centroid_x/y/z from world-frame points."""
+def _features_3d(world: np.ndarray, heights: np.ndarray, floor: float = 0.0) -> np.ndarray:
+    """height_3d, extent_long, extent_short, volume, centroid_x/y/z from world-frame points.
+
+    ``floor`` is the height above the table of the surface the object stands on (the top of
+    the block below it in a stack): the volume and the centroid are the object's own, while
+    ``height_3d`` stays the highest point above the table.
+    """
     height = float(heights.max())
+    own = height - floor
     (cx, cy), (w, h), _ = cv2.minAreaRect(world[:, :2].astype(np.float32))
     long_side, short_side = max(w, h), min(w, h)
-    base = float(np.mean(world[:, 2] - heights))
-    return np.array(
-        [height, long_side, short_side, long_side * short_side * height, cx, cy, base + height / 2]
-    )
+    table = float(np.mean(world[:, 2] - heights))
+    volume = long_side * short_side * own
+    return np.array([height, long_side, short_side, volume, cx, cy, table + floor + own / 2])
 
 
 def _check_frame(frame: Frame) -> None:
@@ -451,6 +555,10 @@ def extract_objects(
         return []
     shape = frame.depth.shape
     labels = _cluster_labels(shape, us, vs, points, plane, params)
+    if params.split_stacks:
+        labels, layers = _split_stacks(shape, us, vs, points, heights, labels, plane, params)
+    else:
+        layers = Layers(np.zeros(labels.size), np.full(labels.size, -1, dtype=labels.dtype))
     # -1: no object (table, background); -2: noise, which is not the table either.
     label_image = np.full(shape, -1, dtype=np.int64)
     label_image[vs, us] = np.where(labels >= 0, labels, -2)
@@ -458,7 +566,9 @@ def extract_objects(
     extreme = _row_extremes(us, vs, labels)
     hull_points, hull_labels = hull_points[extreme], labels[extreme]
     if params.extrude_to_table:
-        feet, usable = _footprint_pixels(frame, us, vs, points, heights, labels, label_image, plane)
+        feet, usable = _footprint_pixels(
+            frame, points, heights, labels, layers, label_image, plane
+        )
         hull_points = np.vstack([hull_points, feet[usable]])
         hull_labels = np.concatenate([hull_labels, labels[usable]])
     to_world = frame.camera_to_world()
@@ -473,7 +583,9 @@ def extract_objects(
                 params.exclude_others,
             ),
             points=world[members],
-            features_3d=_features_3d(world[members], heights[members].astype(np.float64)),
+            features_3d=_features_3d(
+                world[members], heights[members].astype(np.float64), layers.floors[members[0]]
+            ),
             pixels=np.column_stack([us[members], vs[members]]),
         )
         for members, hull_members in zip(_groups(labels), hull_groups, strict=True)
