@@ -1,17 +1,20 @@
-"""The seed dataset: the 22 paper environments as the robot sees them, and the synthetic crowd.
+"""The seed dataset: the 22 paper environments and the 6 relational ones as the robot sees them,
+and the synthetic crowd.
 
-:func:`build_seed` observes every paper scene with :func:`sim.observe.observe_scene` (rendered
-head-camera image, objects extracted from RGB-D, their 2D + 3D features; no ground truth in the
-features), runs the simulated crowd (:mod:`sim.crowd`) on the committed descriptions
-(:mod:`sim.descriptions`), and builds the :class:`~backend.identification.dataset.Dataset` of
-6,600 synthetic identifications. Selections of blocks the extraction missed are dropped, and so
-is an identification left empty by that; the counts are in :attr:`SeedBuild.report`.
+:func:`build_seed` observes every scene of both sets (:data:`SEED_SETS`) with
+:func:`sim.observe.observe_scene` (rendered head-camera image, objects extracted from RGB-D, their
+2D + 3D features; no ground truth in the features), runs the simulated crowd (:mod:`sim.crowd`)
+on the committed descriptions of each set (:mod:`sim.descriptions`), and builds the
+:class:`~backend.identification.dataset.Dataset` of 6,600 plain + 520 relational synthetic
+identifications in 28 environments (category 6 = relational). Selections of blocks the
+extraction missed are dropped, and so is an identification left empty by that; the counts, per
+set and in all, are in :attr:`SeedBuild.report`.
 
 :func:`load_seed_dataset` and :func:`seed_observations` cache the result under
 ``<data_dir>/seed/``: ``dataset.json`` (the dataset file format, readable by
 ``deixis evaluate --data``, plus ``content_hash``, ``synthetic`` and ``report``),
 ``images/<env>.png`` (the camera image) and ``masks/<env>/<object id>.png`` (one 0/255 mask
-per extracted object). The content hash covers the scene files, the descriptions file and the
+per extracted object). The content hash covers the scene files, the descriptions files and the
 simulator and feature code that produces the data, so the cache is rebuilt whenever any of them
 changes.
 """
@@ -23,6 +26,7 @@ import io
 import json
 import os
 import sys
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,17 +37,54 @@ from tqdm import tqdm
 
 from backend.identification.dataset import Dataset, Identification
 from backend.identification.environment import Environment
-from sim.crowd import CROWD_SEED, crowd_identifications
-from sim.descriptions import DESCRIPTIONS_PATH, Description, load_descriptions
+from sim.crowd import CROWD_SEED, crowd_identifications, relational_crowd_identifications
+from sim.descriptions import (
+    DESCRIPTIONS_PATH,
+    RELATIONAL_DESCRIPTIONS_PATH,
+    Description,
+    load_descriptions,
+    relational_scene_paths,
+)
 from sim.scene import Scene, load_scene, paper_scene_paths
 
 SEED_FORMAT = "deixis.seed-dataset"
-SEED_VERSION = 1
+SEED_VERSION = 2
 _SIM_DIR = Path(__file__).resolve().parent
 #: Code whose output is in the seed data: a change to any of these rebuilds the cache.
 _HASHED_CODE = ("scene.py", "world.py", "camera.py", "perception.py", "observe.py",
                 "descriptions.py", "crowd.py", "seed.py")
 _HASHED_BACKEND = ("backend/identification/features.py", "backend/identification/environment.py")
+
+Crowd = Callable[[Mapping[str, Scene], Mapping[str, Sequence[Description]]], list[Identification]]
+
+
+@dataclass(frozen=True)
+class SeedSet:
+    """One part of the seed data: its scenes, its descriptions file and the crowd that reads it."""
+
+    name: str
+    scene_paths: Callable[[], list[Path]]
+    descriptions_path: Path
+    crowd: Crowd
+
+    def descriptions(self) -> dict[str, list[Description]]:
+        """The set's committed descriptions by environment (validated against the lexicon)."""
+        return load_descriptions(self.descriptions_path)
+
+
+def seed_sets() -> tuple[SeedSet, ...]:
+    """The paper set (22 environments, plain words) and the relational set (r1-r6, category 6).
+
+    A function, not a constant, so that the descriptions paths can be patched (tests)."""
+    return (
+        SeedSet("paper", paper_scene_paths, DESCRIPTIONS_PATH, crowd_identifications),
+        SeedSet("relational", relational_scene_paths, RELATIONAL_DESCRIPTIONS_PATH,
+                relational_crowd_identifications),
+    )
+
+
+#: The names of the seed sets, in build order.
+SEED_SETS = ("paper", "relational")
 
 
 class SeedDataError(RuntimeError):
@@ -52,7 +93,7 @@ class SeedDataError(RuntimeError):
 
 @dataclass(frozen=True)
 class SeedObservation:
-    """One paper environment as seen by the head camera, for display (e.g. the game)."""
+    """One seed environment as seen by the head camera, for display (e.g. the game)."""
 
     name: str
     category: int | None
@@ -61,6 +102,7 @@ class SeedObservation:
     masks: tuple[np.ndarray, ...]  # one (H, W) bool mask per object, in object_ids order
     environment: Environment  # the same objects with their raw 2D + 3D features
     missed: tuple[str, ...] = ()  # blocks the extraction did not find
+    seed_set: str = "paper"  # which of SEED_SETS it belongs to
 
 
 @dataclass
@@ -75,7 +117,8 @@ class SeedBuild:
 def content_hash() -> str:
     """SHA-256 of everything the seed data is made from (scenes, descriptions, simulator code)."""
     digest = hashlib.sha256(f"{SEED_FORMAT}/{SEED_VERSION}/{CROWD_SEED}".encode())
-    files = [*paper_scene_paths(), DESCRIPTIONS_PATH, *(_SIM_DIR / f for f in _HASHED_CODE),
+    data_files = [f for s in seed_sets() for f in (*s.scene_paths(), s.descriptions_path)]
+    files = [*data_files, *(_SIM_DIR / f for f in _HASHED_CODE),
              *(_SIM_DIR.parent / f for f in _HASHED_BACKEND)]
     for path in files:
         if path.exists():
@@ -90,7 +133,7 @@ def _png(array: np.ndarray) -> bytes:
     return buffer.getvalue()
 
 
-def observe_paper_scene(scene: Scene) -> SeedObservation:
+def observe_seed_scene(scene: Scene, seed_set: str = "paper") -> SeedObservation:
     """Render and extract one scene (a fresh headless pybullet client)."""
     from sim.observe import observe_scene  # pybullet is imported only when observing
 
@@ -105,6 +148,7 @@ def observe_paper_scene(scene: Scene) -> SeedObservation:
         masks=tuple(np.asarray(o.mask, dtype=bool) for o in obs.objects),
         environment=obs.environment,
         missed=tuple(obs.missed),
+        seed_set=seed_set,
     )
 
 
@@ -125,37 +169,90 @@ def _keep_extracted(
     return kept, dropped_selections, dropped_answers
 
 
-def build_seed(progress: bool = True) -> SeedBuild:
-    """Observe the 22 scenes, run the crowd and assemble the dataset (a progress bar on stderr)."""
-    scenes = {s.name or "": s for s in (load_scene(p) for p in paper_scene_paths())}
-    observations = []
-    for scene in tqdm(list(scenes.values()), desc="observing paper scenes", unit="scene",
-                      file=sys.stderr, disable=not progress):
-        observations.append(observe_paper_scene(scene))
-    environments = {o.name: o.environment for o in observations}
-    descriptions = load_descriptions()
-    answers = crowd_identifications(scenes, descriptions)
-    kept, dropped_selections, dropped_answers = _keep_extracted(answers, environments)
-    report = {
-        "environments": len(environments),
+def _set_scenes(seed_set: SeedSet) -> dict[str, Scene]:
+    return {s.name or "": s for s in (load_scene(p) for p in seed_set.scene_paths())}
+
+
+def _observe_all(scenes: list[tuple[str, Scene]], progress: bool) -> list[SeedObservation]:
+    bar = tqdm(scenes, desc="observing seed scenes", unit="scene", file=sys.stderr,
+               disable=not progress)
+    return [observe_seed_scene(scene, set_name) for set_name, scene in bar]
+
+
+def _set_report(
+    observations: list[SeedObservation],
+    descriptions: Mapping[str, Sequence[Description]],
+    simulated: int,
+    kept: int,
+    dropped: tuple[int, int],
+) -> dict[str, Any]:
+    return {
+        "environments": len(observations),
+        "blocks_missed": sum(len(o.missed) for o in observations),
         "descriptions": sum(len(v) for v in descriptions.values()),
-        "identifications_simulated": len(answers),
-        "identifications": len(kept),
+        "identifications_simulated": simulated,
+        "identifications": kept,
         "missed_blocks": {o.name: list(o.missed) for o in observations if o.missed},
-        "dropped_selections": dropped_selections,
-        "dropped_identifications": dropped_answers,
+        "dropped_selections": dropped[0],
+        "dropped_identifications": dropped[1],
     }
+
+
+def _total_report(by_set: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    counts = ("environments", "blocks_missed", "descriptions", "identifications_simulated",
+              "identifications", "dropped_selections", "dropped_identifications")
+    total: dict[str, Any] = {k: sum(r[k] for r in by_set.values()) for k in counts}
+    total["missed_blocks"] = {k: v for r in by_set.values() for k, v in r["missed_blocks"].items()}
+    total["sets"] = by_set
+    return total
+
+
+def build_seed(progress: bool = True) -> SeedBuild:
+    """Observe the 28 scenes, run each set's crowd and assemble the dataset (progress on stderr)."""
+    sets = seed_sets()
+    scenes = {s.name: _set_scenes(s) for s in sets}
+    observations = _observe_all([(k, sc) for k, v in scenes.items() for sc in v.values()],
+                                progress)
+    environments = {o.name: o.environment for o in observations}
+    kept_all: list[Identification] = []
+    by_set: dict[str, dict[str, Any]] = {}
+    for seed_set in sets:
+        descriptions = seed_set.descriptions()
+        answers = seed_set.crowd(scenes[seed_set.name], descriptions)
+        kept, dropped_selections, dropped_answers = _keep_extracted(answers, environments)
+        kept_all += kept
+        own = [o for o in observations if o.seed_set == seed_set.name]
+        by_set[seed_set.name] = _set_report(own, descriptions, len(answers), len(kept),
+                                            (dropped_selections, dropped_answers))
+    report = _total_report(by_set)
     if progress:
-        print(f"seed data: {len(kept)} synthetic identifications of {report['descriptions']} "
-              f"descriptions in {len(environments)} environments "
-              f"({dropped_selections} selections of missed blocks and {dropped_answers} "
-              "emptied identifications dropped)", file=sys.stderr)
-    return SeedBuild(Dataset(environments, kept), observations, report)
+        print(_summary_line(report), file=sys.stderr)
+    return SeedBuild(Dataset(environments, kept_all), observations, report)
+
+
+def _summary_line(report: dict[str, Any]) -> str:
+    parts = [
+        f"{name} {r['identifications']} of {r['identifications_simulated']} identifications "
+        f"({r['descriptions']} descriptions, {r['environments']} environments, "
+        f"{r['blocks_missed']} blocks missed, {r['dropped_identifications']} emptied)"
+        for name, r in report["sets"].items()
+    ]
+    return "seed data (synthetic): " + "; ".join(parts)
 
 
 def build_seed_dataset(progress: bool = True) -> Dataset:
-    """The seed :class:`Dataset` (6,600 synthetic identifications), built from scratch."""
+    """The seed :class:`Dataset` (6,600 + 520 synthetic identifications), built from scratch."""
     return build_seed(progress).dataset
+
+
+def seed_subset(dataset: Dataset, seed_set: str) -> Dataset:
+    """The part of a seed dataset in one set's environments: 'paper' (categories 1-5, the paper's
+    6,600 plain identifications) or 'relational' (category 6)."""
+    if seed_set not in SEED_SETS:
+        raise ValueError(f"unknown seed set {seed_set!r}; use one of {', '.join(SEED_SETS)}")
+    relational = {p.stem for p in relational_scene_paths()}
+    names = [n for n in dataset.environments if (n in relational) == (seed_set == "relational")]
+    return dataset.subset(names)
 
 
 # ----------------------------------------------------------------------------- cache
@@ -194,7 +291,7 @@ def _write_cache(build: SeedBuild, folder: Path, digest: str) -> None:
         report=build.report,
         observations=[
             {"name": o.name, "category": o.category, "object_ids": list(o.object_ids),
-             "missed": list(o.missed)}
+             "missed": list(o.missed), "seed_set": o.seed_set}
             for o in build.observations
         ],
     )
@@ -254,13 +351,13 @@ def _read_observations(data: dict[str, Any], folder: Path) -> list[SeedObservati
             raise SeedDataError(f"seed image {image} is missing")
         masks = tuple(_read_mask(folder / "masks" / name / f"{i}.png") for i in ids)
         out.append(SeedObservation(name, record["category"], image.read_bytes(), ids, masks,
-                                   envs[name], tuple(record["missed"])))
+                                   envs[name], tuple(record["missed"]), record["seed_set"]))
     return out
 
 
 def seed_observations(data_dir: Path | None = None, progress: bool = True) -> list[SeedObservation]:
-    """Per paper environment: camera image (PNG bytes), each object's mask and id (cached; a
-    cache with a missing or unreadable image or mask is rebuilt)."""
+    """Per seed environment (paper, then relational): camera image (PNG bytes), each object's
+    mask and id (cached; a cache with a missing or unreadable image or mask is rebuilt)."""
     data, folder = _cached_or_built(data_dir, progress)
     try:
         return _read_observations(data, folder)
@@ -273,8 +370,9 @@ def seed_observations(data_dir: Path | None = None, progress: bool = True) -> li
 
 
 def seed_descriptions() -> dict[str, list[Description]]:
-    """The committed descriptions by environment (each with the block its writer meant)."""
-    return load_descriptions()
+    """The committed descriptions of both sets by environment (each with the block its writer
+    meant): 660 plain ones of the paper environments, then 52 relational ones of r1-r6."""
+    return {name: items for s in seed_sets() for name, items in s.descriptions().items()}
 
 
 if __name__ == "__main__":

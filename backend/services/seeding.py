@@ -1,7 +1,8 @@
 """First-start seeding: environments (image, masks, features), descriptions, tasks and the
 synthetic identifications, from a pluggable source of :class:`SeedBundle`.
 
-Sources (``settings.seed_source``): ``sim`` (the 22 paper environments rendered by ``sim.seed``),
+Sources (``settings.seed_source``): ``sim`` (the 22 paper environments and the 6 relational
+ones, rendered by ``sim.seed``),
 ``fixture`` (a small OpenCV-drawn set, for tests and quick starts), ``auto`` (sim if it is
 installed, else fixture), ``none``.
 """
@@ -178,7 +179,8 @@ def fixture_bundle(
 
 
 def sim_bundle(data_dir: Path | None = None) -> SeedBundle:
-    """The 22 paper environments with their descriptions and synthetic crowd, from ``sim.seed``."""
+    """The 28 seed environments (paper and relational) with their descriptions and synthetic
+    crowd, from ``sim.seed``."""
     from backend.services.sim_seed import load_sim_bundle
 
     return load_sim_bundle(data_dir)

@@ -1,9 +1,12 @@
-"""The ``sim`` seed source: the 22 paper environments as the head camera sees them (``sim.seed``).
+"""The ``sim`` seed source: the 22 paper environments and the 6 relational ones (r1-r6,
+category 6) as the head camera sees them (``sim.seed``).
 
 Images, extracted masks and 2D + 3D features come from :func:`sim.seed.seed_observations`, the
-660 descriptions from :func:`sim.seed.seed_descriptions`, and the 6,600 synthetic
-identifications from :func:`sim.seed.load_seed_dataset` (built and cached under
-``<data_dir>/seed/`` on first use, which renders every scene once).
+660 plain and 52 relational descriptions from :func:`sim.seed.seed_descriptions`, and the 6,600
+plain and 520 relational synthetic identifications from :func:`sim.seed.load_seed_dataset`
+(built and cached under ``<data_dir>/seed/`` on first use, which renders every scene once).
+Relational descriptions are stored as tasks like the plain ones ("red left_of blue"), so the
+store's first model, trained on its data, has relation parameters.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ from backend.services.seeding import SeedBundle, SeedEnvironment, SeedIdentifica
 
 
 def load_sim_bundle(data_dir: Path | None = None) -> SeedBundle:
-    """The paper environments, their descriptions and the simulated crowd as a seed bundle."""
+    """The seed environments, their descriptions and the simulated crowd as a seed bundle."""
     from sim.seed import load_seed_dataset, seed_descriptions, seed_observations
 
     dataset = load_seed_dataset(data_dir, progress=True)
