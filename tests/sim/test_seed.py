@@ -60,7 +60,7 @@ def test_every_relational_block_is_extracted_stacks_included(data_dir) -> None:
     for path in relational_scene_paths():
         scene = load_scene(path)
         blocks += len(scene.blocks)
-        assert set(relational[scene.name].object_ids) == set(scene.block_ids), scene.name
+        assert set(relational[path.stem].object_ids) == set(scene.block_ids), path.stem
     assert blocks == 34
 
 
