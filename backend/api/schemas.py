@@ -32,6 +32,11 @@ class LexiconOut(BaseModel):
     all_groups: dict[str, list[str]] = Field(
         default_factory=dict, description="every feature group of each symbol, primary first"
     )
+    relations: list[str] = Field(
+        default_factory=list,
+        description="relation words (`red next_to blue`); only those the serving model has "
+        "parameters for",
+    )
 
 
 class PlayerCreate(Strict):
@@ -224,14 +229,19 @@ class DescribeTaskOut(BaseModel):
     target: ObjectOutline
     objects: list[ObjectOutline]
     lexicon: list[str]
+    relations: list[str] = Field(
+        default_factory=list,
+        description="relation words the description may use once, landmark words after it",
+    )
 
 
 class HumanDescriptionCreate(Strict):
-    """A player's description of a target: 1-4 lexicon symbols, in the player's order."""
+    """A player's description of a target in the player's order: 1-4 lexicon symbols, and at
+    most one relation word with the landmark's symbols after it (``red next_to blue``)."""
 
     environment_id: str = Field(min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_-]+$")
     target: str = ObjectId
-    symbols: list[str] = Field(min_length=1, max_length=4)
+    symbols: list[str] = Field(min_length=1, max_length=5)
     client_id: str = Field(min_length=8, max_length=64, pattern=r"^[A-Za-z0-9_-]+$")
 
 

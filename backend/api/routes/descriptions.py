@@ -9,7 +9,6 @@ author, are then assigned; their selections are training data like any other.
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Sequence
 
 import numpy as np
 from fastapi import APIRouter, HTTPException, Request, status
@@ -37,10 +36,10 @@ from backend.identification.lexicon import Lexicon
 from backend.services.assignment import sync_new_tasks
 from backend.services.bootstrap import Services
 from backend.services.catalog import EnvironmentInfo
+from backend.services.descriptions import DescriptionRejected, check_description, task_text
 from backend.services.stats import description_success
 
 router = APIRouter(prefix="/api", tags=["describe round"])
-MAX_SYMBOLS = 4
 
 
 def _order(player_id: str, environment_id: str, object_id: str) -> int:
@@ -83,7 +82,7 @@ def choose_target(services: Services, player_id: str) -> tuple[EnvironmentInfo, 
 
 
 def game_lexicon(services: Services) -> Lexicon:
-    """The serving model's lexicon (its unary symbols: relation words are left out for now)."""
+    """The serving model's lexicon: its symbols, and the relations it has parameters for."""
     return serving_lexicon(services)
 
 
@@ -108,6 +107,7 @@ def next_describe_task(services: ServicesDep, player: PlayerDep) -> DescribeTask
         raise HTTPException(status.HTTP_404_NOT_FOUND, errors.NO_DESCRIBE_TASK)
     info, target = chosen
     objects = outlines(info)
+    lexicon = game_lexicon(services)
     return DescribeTaskOut(
         environment_id=info.id,
         image_url=image_url(info.id),
@@ -115,26 +115,17 @@ def next_describe_task(services: ServicesDep, player: PlayerDep) -> DescribeTask
         image_height=info.image_height,
         target=next(o for o in objects if o.id == target),
         objects=objects,
-        lexicon=list(game_lexicon(services).symbols),
+        lexicon=list(lexicon.symbols),
+        relations=list(lexicon.relations),
     )
 
 
-def _checked_symbols(body: HumanDescriptionCreate, lexicon: Lexicon) -> tuple[str, ...]:
-    """The symbols without repeats, in the player's order; 422 names what is wrong."""
-    words = ", ".join(lexicon.symbols)
-    unknown = [s for s in body.symbols if s not in lexicon.symbols]
-    if unknown:
-        raise _LexiconError(
-            errors.DESCRIPTION_UNKNOWN_SYMBOLS.format(unknown=", ".join(unknown), lexicon=words)
-        )
-    symbols = tuple(dict.fromkeys(body.symbols))
-    if not 1 <= len(symbols) <= MAX_SYMBOLS:
-        raise _LexiconError(errors.DESCRIPTION_SYMBOLS.format(most=MAX_SYMBOLS, lexicon=words))
-    return symbols
-
-
-class _LexiconError(ValueError):
-    """A description's symbols do not fit the lexicon (answered 422 with the lexicon)."""
+def _rejected(message: str, lexicon: Lexicon) -> JSONResponse:
+    """A 422 that names what is wrong and lists the words the player may use."""
+    return JSONResponse(
+        {"detail": message, "lexicon": list(lexicon.symbols), "relations": list(lexicon.relations)},
+        status_code=422,
+    )
 
 
 def _check_target(info: EnvironmentInfo | None, body: HumanDescriptionCreate) -> EnvironmentInfo:
@@ -175,12 +166,6 @@ def model_reading(
     return {"object_id": info.object_ids[best], "probability": float(p[best])}
 
 
-def task_text(symbols: Sequence[str], lexicon: Lexicon) -> str:
-    """The task's normalised description: the symbols in lexicon order (unknown ones last)."""
-    known = set(lexicon.symbols)
-    return " ".join(sorted(symbols, key=lambda s: lexicon.index(s) if s in known else len(known)))
-
-
 def _store(services: Services, new: NewHumanDescription) -> tuple[HumanDescription, int, bool]:
     """Store the description and make its task servable here at once: (row, task id, duplicate)."""
     row, task, duplicate = append_human_description(services.factory, new)
@@ -207,14 +192,11 @@ async def submit_description(
     info = _check_target(services.catalog.environments.get(body.environment_id), body)
     lexicon = game_lexicon(services)
     try:
-        symbols = _checked_symbols(body, lexicon)
-    except _LexiconError as exc:
-        return JSONResponse(
-            {"detail": str(exc), "lexicon": list(lexicon.symbols)},
-            status_code=422,
-        )
+        parsed = check_description(body.symbols, lexicon)
+    except DescriptionRejected as exc:
+        return _rejected(str(exc), lexicon)
     _rate_limit(request, player_id)
-    text = task_text(symbols, lexicon)
+    symbols, text = parsed.words, task_text(parsed, lexicon)
     new = NewHumanDescription(player_id, info.id, body.target, symbols, text, body.client_id)
     row, task_id, duplicate = await run_in_threadpool(_store, services, new)
     if duplicate and row.player_id != player_id:

@@ -19,10 +19,11 @@ def serving_lexicon(services: ServicesDep) -> Lexicon:
 
 @router.get("/lexicon", response_model=LexiconOut)
 def lexicon(services: ServicesDep) -> LexiconOut:
-    """Every symbol, its (primary) feature group, and all its groups."""
+    """Every symbol, its (primary) feature group, all its groups, and the relation words."""
     lex = serving_lexicon(services)
     return LexiconOut(
         symbols=list(lex.symbols),
         groups=dict(lex.groups),
         all_groups={s: list(lex.groups_of(s)) for s in lex.symbols},
+        relations=list(lex.relations),
     )
