@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from annotation_db.queries import environment_image
+from backend.identification.lexicon import load_lexicon
 from backend.services.admin_token import ensure_admin_token, token_matches
 from backend.services.bootstrap import Services, start_services
 from backend.services.identify import segment_2d
@@ -130,31 +131,53 @@ def test_current_model_reads_the_active_version(services: Services, tmp_path: Pa
 
 
 @pytest.mark.slow
-def test_sim_seed_stores_the_22_paper_environments(tmp_path: Path, seed_data_dir: Path) -> None:
+def test_sim_seed_stores_the_paper_and_relational_environments_and_trains_relations(
+    tmp_path: Path, seed_data_dir: Path
+) -> None:
     shutil.copytree(seed_data_dir, tmp_path, dirs_exist_ok=True)  # the seed cache, built once
     services = start_services(Settings(data_dir=tmp_path, seed_source="sim"), say=lambda _m: None)
     try:
         envs = services.catalog.environments
-        assert len(envs) == 22 and {"e1_1", "e5_2"} <= set(envs)
+        assert len(envs) == 28 and {"e1_1", "e5_2", "r1", "r6"} <= set(envs)
+        assert {envs[f"r{k}"].category for k in range(1, 7)} == {6}
+        relations = set(load_lexicon().relations)
+        relational_tasks = [
+            t for t in services.catalog.tasks.values() if relations & set(t.symbols)
+        ]
+        assert len(relational_tasks) == 52
+        assert {t.environment_id for t in relational_tasks} == {f"r{k}" for k in range(1, 7)}
         with services.factory() as session:
             from annotation_db.queries import count_selections
 
-            assert count_selections(session, synthetic=True) == 6600
+            assert count_selections(session, synthetic=True) == 6600 + 520
         assert all(len(outline) >= 3 for e in envs.values() for _, outline in e.outlines)
-        assert services.registry.version is not None
+        first = services.registry.current
+        assert first is not None and set(first.model.relation_coef_) == relations
         assert any(t.is_gold for t in services.catalog.tasks.values())
-        right_count = 0
-        with services.factory() as session:
-            for env_id, info in envs.items():
-                png = environment_image(session, env_id)
-                assert png is not None
-                image = cv2.cvtColor(
-                    cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB
-                )
-                right_count += len(segment_2d(image)) == len(info.object_ids)
-        assert right_count >= 20  # the 2D fallback of /identify: touching blocks may merge
+        _check_2d_fallback_on_paper_environments(services)
+        job = services.retrainer.submit(include_synthetic=True)  # retraining keeps the relations
+        assert services.retrainer.wait_idle(120)
+        retrained = services.registry.current
+        assert retrained is not None and retrained.version != first.version
+        assert services.retrainer.job(job).state == "done"  # type: ignore[union-attr]
+        assert set(retrained.model.relation_coef_) == relations
     finally:
         services.close()
+
+
+def _check_2d_fallback_on_paper_environments(services: Services) -> None:
+    right_count = 0
+    paper = {k: v for k, v in services.catalog.environments.items() if v.category != 6}
+    assert len(paper) == 22
+    with services.factory() as session:
+        for env_id, info in paper.items():
+            png = environment_image(session, env_id)
+            assert png is not None
+            decoded = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
+            assert decoded is not None
+            image = cv2.cvtColor(decoded, cv2.COLOR_BGR2RGB)
+            right_count += len(segment_2d(image)) == len(info.object_ids)
+    assert right_count >= 20  # the 2D fallback of /identify: touching blocks may merge
 
 
 def test_two_replicas_run_each_queued_job_exactly_once(services: Services) -> None:
