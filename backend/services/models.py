@@ -2,7 +2,9 @@
 
 On a fresh install with no store yet, the model trained on the synthetic seed data stands in
 (trained once and cached as ``<data_dir>/seed/model-<seed hash>.json``), so ``deixis identify``
-and ``deixis demo`` work before ``deixis serve`` has ever run.
+and ``deixis demo`` work before ``deixis serve`` has ever run. The seed data holds plain and
+relational descriptions, so this model has the relation parameters (``red left_of blue``,
+``yellow on green``).
 """
 
 from __future__ import annotations
@@ -66,7 +68,8 @@ def _stored_active_model(settings: Settings) -> tuple[str, IdentificationModel] 
 
 
 def seed_model(data_dir: Path, progress: bool = True) -> IdentificationModel:
-    """The default model fitted to the synthetic seed dataset, cached per seed content hash."""
+    """The default model fitted to the synthetic seed dataset (plain and relational), cached per
+    seed content hash."""
     from sim.seed import content_hash, load_seed_dataset, seed_dir
 
     path = seed_dir(data_dir) / f"model-{content_hash()[:12]}.json"

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from backend.identification.lexicon import load_lexicon
 from backend.identification.model import IdentificationModel
 from backend.services.models import SEED_VERSION_PREFIX, NoActiveModelError, current_model
 from backend.settings import Settings
@@ -31,6 +32,10 @@ def test_a_fresh_install_uses_the_seed_model_without_creating_the_store(
     env = dataset.environments["e1_1"]
     expected = IdentificationModel().fit(dataset).predict_proba(env, "green")
     np.testing.assert_allclose(model.predict_proba(env, "green"), expected, atol=1e-9)
+    # The seed data is plain + relational, so the seed model has the six relations.
+    assert set(model.relation_coef_) == set(load_lexicon().relations)
+    r1 = dataset.environments["r1"]  # a row of four red blocks, a blue one behind the third
+    assert r1.object_ids[int(np.argmax(model.predict_proba(r1, "red left_of blue")))] == "b"
     again_version, again = current_model(settings)
     assert again_version == version
     np.testing.assert_array_equal(
