@@ -31,6 +31,7 @@ from scipy.special import logsumexp
 
 from backend.identification.dataset import Dataset
 from backend.identification.environment import Environment
+from backend.identification.lexicon import StructuredDescription
 from backend.identification.model import IdentificationModel
 
 DEFAULT_MAX_SYMBOLS = 3
@@ -163,18 +164,31 @@ def listener_log_proba(
     alpha: float | None = None,
     cost: float | None = None,
 ) -> np.ndarray:
-    """log L(o | D) of the chosen listener for all candidates, shape (n_objects, n_candidates)."""
-    if listener not in LISTENERS:
-        raise ValueError(f"listener must be one of {', '.join(LISTENERS)}, got {listener!r}")
+    """log L(o | D) of the chosen listener for the plain ``candidates`` alone (no relational
+    alternatives), shape (n_objects, n_candidates)."""
+    check_listener(listener)
     log_l0 = candidate_log_proba(model, environment, candidates)
     if listener == "literal":
         return log_l0
+    return _pragmatic(log_l0, candidates.lengths, alpha, cost)
+
+
+def check_listener(listener: str) -> None:
+    """Refuse a listener other than ``literal`` or ``pragmatic``."""
+    if listener not in LISTENERS:
+        raise ValueError(f"listener must be one of {', '.join(LISTENERS)}, got {listener!r}")
+
+
+def _pragmatic(
+    log_l0: np.ndarray, lengths: np.ndarray, alpha: float | None, cost: float | None
+) -> np.ndarray:
+    """log L1 over the candidates whose literal readings are ``log_l0``."""
     from backend.identification import pragmatics
 
     return pragmatics.pragmatic_log_proba(
         pragmatics.speaker_log_proba(
             log_l0,
-            candidates.lengths,
+            lengths,
             pragmatics.DEFAULT_ALPHA if alpha is None else alpha,
             pragmatics.DEFAULT_COST if cost is None else cost,
         )
@@ -190,21 +204,31 @@ def describe(
     threshold: float = DEFAULT_THRESHOLD,
     listener: str = "literal",
 ) -> list[GeneratedDescription]:
-    """The ``top_k`` best descriptions of ``target`` (exact search, ranking rule above)."""
+    """The ``top_k`` best descriptions of ``target`` (exact search, ranking rule above).
+
+    With a model that has relations, relational descriptions are candidates too; one goes first
+    only when it singles the target out with fewer words than every plain one that does. The
+    pragmatic listener reads every candidate against all of them (plain and relational).
+    """
     if top_k < 1:
         raise ValueError(f"top_k must be at least 1, got {top_k!r}")
+    check_listener(listener)
     t = target_index(environment, target)
-    candidates = candidate_set(model.lexicon_.symbols, max_symbols)
-    log_p = listener_log_proba(model, environment, candidates, listener)
-    single = singles_out(log_p, t, threshold)
-    order = rank_candidates(log_p[t], single, candidates.lengths)[:top_k]
-    probability = np.exp(log_p[t])
+    pool = candidate_pool(model, environment, max_symbols, threshold)
+    log_p = pool.log_l0
+    if listener == "pragmatic":
+        log_p = _pragmatic(pool.speaker_log_l0, pool.lengths, None, None)
+    plain = pool.plain
+    log_plain = log_p[:, : plain.size]
+    single = singles_out(log_plain, t, threshold)
+    order = rank_candidates(log_plain[t], single, plain.lengths)[:top_k]
+    probability = np.exp(log_plain[t])
     found = [
-        GeneratedDescription(candidates.symbols_of(int(i)), float(probability[i]), bool(single[i]))
+        GeneratedDescription(plain.symbols_of(int(i)), float(probability[i]), bool(single[i]))
         for i in order
     ]
-    if model.lexicon_.relations and listener == "literal" and max_symbols >= 2:
-        relational = relational_describe(model, environment, target, max_symbols, top_k, threshold)
+    if pool.relational is not None and pool.relational.size:
+        relational = _rank_relational(pool.relational, log_p[:, plain.size :], t, threshold, top_k)
         found = _prefer_shorter_relational(found, relational)[:top_k]
     return found
 
@@ -223,6 +247,168 @@ def _prefer_shorter_relational(
     return shorter + plain
 
 
+# ------------------------------------------------------------------ relational candidates
+
+
+@dataclass(frozen=True)
+class RelationalLayout:
+    """Every ``[referent symbol] relation landmark-symbols`` description of at most
+    ``max_symbols`` words (1-2 landmark symbols): relation-major, then the referent (none
+    first, then lexicon order), then the landmark set (candidate order). It depends on the
+    lexicon only, so it is cached."""
+
+    symbols: tuple[str, ...]
+    relations: tuple[str, ...]
+    landmarks: Candidates
+    relation: np.ndarray  # (n,) index into relations
+    referent: np.ndarray  # (n,) -1 for no referent word, else a symbol index
+    landmark: np.ndarray  # (n,) index into the landmark candidates
+    lengths: np.ndarray  # (n,) words, the relation word included
+
+
+@functools.lru_cache(maxsize=16)
+def relational_layout(
+    symbols: tuple[str, ...], relations: tuple[str, ...], max_symbols: int
+) -> RelationalLayout:
+    """The relational descriptions of at most ``max_symbols`` words over ``relations``."""
+    check_max_symbols(max_symbols)
+    landmarks = candidate_set(symbols, max(1, min(2, max_symbols - 1)))
+    referent = np.arange(-1, len(symbols))
+    words = (referent >= 0).astype(np.int64)[:, None] + 1 + landmarks.lengths[None, :]
+    ref, lm = np.nonzero(words <= max_symbols)  # row-major: referent, then landmark
+    k = len(relations)
+    arrays = (
+        np.repeat(np.arange(k), ref.size),
+        np.tile(referent[ref], k),
+        np.tile(lm, k),
+        np.tile(words[ref, lm], k),
+    )
+    for a in arrays:
+        a.setflags(write=False)
+    return RelationalLayout(symbols, relations, landmarks, *arrays)
+
+
+@dataclass(frozen=True)
+class RelationalCandidates:
+    """The relational descriptions (of a :class:`RelationalLayout`) whose landmark symbols
+    single out one object of the environment, and log P(o | D; E) of every object under each,
+    ``log_proba`` (n_objects, n_candidates); ``landmark_object`` is the object each landmark
+    set singles out."""
+
+    layout: RelationalLayout
+    index: np.ndarray  # (n_candidates,) rows of the layout kept, ascending
+    log_proba: np.ndarray
+    landmark_object: np.ndarray  # (n_candidates,) object index
+
+    @property
+    def size(self) -> int:
+        """Number of candidate descriptions."""
+        return int(self.index.size)
+
+    @property
+    def lengths(self) -> np.ndarray:
+        """Words of each candidate, the relation word included."""
+        return self.layout.lengths[self.index]
+
+    def parts_of(self, i: int) -> tuple[tuple[str, ...], str, tuple[str, ...]]:
+        """Candidate ``i``'s referent symbols, relation and landmark symbols (lexicon order)."""
+        row = int(self.index[i])
+        referent = int(self.layout.referent[row])
+        return (
+            (self.layout.symbols[referent],) if referent >= 0 else (),
+            self.layout.relations[int(self.layout.relation[row])],
+            self.layout.landmarks.symbols_of(int(self.layout.landmark[row])),
+        )
+
+    def symbols_of(self, i: int) -> tuple[str, ...]:
+        """Candidate ``i``'s words: referent symbol, relation, landmark symbols."""
+        referent, relation, landmark = self.parts_of(i)
+        return (*referent, relation, *landmark)
+
+    @functools.cached_property
+    def _positions(self) -> dict[tuple[str, ...], int]:
+        keys = (StructuredDescription(*self.parts_of(i)).key() for i in range(self.size))
+        return {key: i for i, key in enumerate(keys)}
+
+    def find(self, description: StructuredDescription) -> int | None:
+        """The index of a parsed relational description among the candidates (None if absent)."""
+        return self._positions.get(description.key())
+
+
+def relational_candidates(
+    model: IdentificationModel,
+    environment: Environment,
+    max_symbols: int = DEFAULT_MAX_SYMBOLS,
+    landmark_threshold: float = DEFAULT_THRESHOLD,
+    scores: np.ndarray | None = None,
+) -> RelationalCandidates:
+    """Every relational candidate of at most ``max_symbols`` words over the model's relations,
+    with log P(o | D; E), all at once: each landmark set's distribution and expected relation
+    features are computed once per relation. A landmark set is kept only when it singles out one
+    object for the model (its best object has P >= ``landmark_threshold``). ``scores`` are the
+    :func:`symbol_scores`, if already computed."""
+    layout = relational_layout(model.lexicon_.symbols, tuple(model.relation_coef_), max_symbols)
+    scores = symbol_scores(model, environment) if scores is None else scores
+    lm_scores = scores @ layout.landmarks.membership.T
+    p_lm = np.exp(lm_scores - logsumexp(lm_scores, axis=0, keepdims=True))  # (n, n_landmarks)
+    keep = np.flatnonzero((p_lm.max(axis=0) >= landmark_threshold)[layout.landmark])
+    terms = _relation_terms(model, environment, layout.relations, p_lm)  # (n_rel, n, n_lm)
+    referent_scores = np.column_stack([np.zeros(environment.n_objects), scores])
+    total = (
+        referent_scores[:, layout.referent[keep] + 1]
+        + terms[layout.relation[keep], :, layout.landmark[keep]].T
+    )
+    log_p = total - logsumexp(total, axis=0, keepdims=True)
+    landmark_object = p_lm.argmax(axis=0)[layout.landmark[keep]]
+    return RelationalCandidates(layout, keep, log_p, landmark_object)
+
+
+def _relation_terms(
+    model: IdentificationModel,
+    environment: Environment,
+    relations: tuple[str, ...],
+    p_landmark: np.ndarray,
+) -> np.ndarray:
+    """psibar_r(o)^T gamma_r under every landmark distribution (columns of ``p_landmark``),
+    shape (n_relations, n_objects, n_landmarks); each pairwise group is computed once."""
+    from backend.identification.relations import PAIR_GROUPS
+
+    n = environment.n_objects
+    if n < 2 or not relations:
+        return np.zeros((len(relations), *p_landmark.shape))
+    groups = {g for r in relations for g in model.relation_groups_[r]}
+    psi_of = {g: PAIR_GROUPS[g].compute(environment) for g in sorted(groups)}
+    rest = np.maximum(1.0 - p_landmark, 1e-12)  # sum_{l != o} P_j(l), since P_j sums to one
+    out = np.empty((len(relations), *p_landmark.shape))
+    for k, relation in enumerate(relations):
+        psi = np.concatenate([psi_of[g] for g in model.relation_groups_[relation]], axis=-1)
+        weighted = psi @ model.relation_coef_[relation]  # (n, n)
+        np.fill_diagonal(weighted, 0.0)
+        # term[o, j] = sum_{l != o} P_j(l) psi[o, l] / sum_{l != o} P_j(l), all j at once.
+        out[k] = (weighted @ p_landmark) / rest
+    return out
+
+
+def _rank_relational(
+    candidates: RelationalCandidates,
+    log_p: np.ndarray,
+    target: int,
+    threshold: float,
+    top_k: int,
+) -> list[GeneratedDescription]:
+    """The ``top_k`` best relational candidates under ``log_p`` (n_objects, n_candidates):
+    those that single the target out first, fewer words then higher probability; then the
+    others by probability; ties keep the candidate order."""
+    single = singles_out(log_p, target, threshold)
+    p = np.exp(log_p[target])
+    lengths = candidates.lengths.astype(np.float64)
+    order = np.lexsort((np.where(single, -p, 0.0), np.where(single, lengths, -p), ~single))
+    return [
+        GeneratedDescription(candidates.symbols_of(int(i)), float(p[i]), bool(single[i]))
+        for i in order[:top_k]
+    ]
+
+
 def relational_describe(
     model: IdentificationModel,
     environment: Environment,
@@ -233,44 +419,75 @@ def relational_describe(
 ) -> list[GeneratedDescription]:
     """The best ``[referent symbol] relation landmark-symbols`` descriptions of ``target`` (at
     most ``max_symbols`` words in all; exact over the model's relations), ranked like
-    :func:`describe`. Each landmark set's distribution and expected relation features are
-    computed once per relation, all candidates at once."""
-    from backend.identification.relations import pair_features
-
+    :func:`describe` (:func:`relational_candidates` gives them all)."""
     t = target_index(environment, target)
-    symbols = model.lexicon_.symbols
-    scores = symbol_scores(model, environment)  # (n_objects, n_symbols)
-    landmarks = candidate_set(symbols, max(1, min(2, max_symbols - 1)))
-    lm_scores = scores @ landmarks.membership.T
-    p_lm = np.exp(lm_scores - logsumexp(lm_scores, axis=0, keepdims=True))  # (n, n_landmarks)
-    referents: list[tuple[int, ...]] = [()] + [(i,) for i in range(len(symbols))]
+    candidates = relational_candidates(model, environment, max_symbols, threshold)
+    return _rank_relational(candidates, candidates.log_proba, t, threshold, top_k)
+
+
+# ------------------------------------------------------------------ one candidate set
+
+
+@dataclass(frozen=True)
+class CandidatePool:
+    """The plain candidates followed by the relational ones (None for a plain model, below 2
+    words or 2 objects), as one set: ``log_l0`` (n_objects, n_plain + n_relational), ``lengths``
+    and ``own_landmark``, true where the candidate's landmark words single out the object
+    itself (a speaker never uses the referent as its own landmark)."""
+
+    plain: Candidates
+    relational: RelationalCandidates | None
+    log_l0: np.ndarray
+    lengths: np.ndarray
+    own_landmark: np.ndarray  # (n_objects, n_candidates) bool
+
+    @property
+    def speaker_log_l0(self) -> np.ndarray:
+        """log L0 as the speaker weighs it: -inf where the landmark is the object itself."""
+        if not self.own_landmark.any():
+            return self.log_l0
+        return np.where(self.own_landmark, -np.inf, self.log_l0)
+
+    @property
+    def size(self) -> int:
+        """Number of candidate descriptions, plain and relational."""
+        return int(self.lengths.size)
+
+    def symbols_of(self, i: int) -> tuple[str, ...]:
+        """The words of candidate ``i`` (plain ones first)."""
+        if i < self.plain.size:
+            return self.plain.symbols_of(i)
+        assert self.relational is not None
+        return self.relational.symbols_of(i - self.plain.size)
+
+
+def candidate_pool(
+    model: IdentificationModel,
+    environment: Environment,
+    max_symbols: int = DEFAULT_MAX_SYMBOLS,
+    landmark_threshold: float = DEFAULT_THRESHOLD,
+) -> CandidatePool:
+    """Every plain candidate of up to ``max_symbols`` symbols and, for a model with relations,
+    every relational one (:func:`relational_candidates`), with log L0, in one set."""
+    plain = candidate_set(model.lexicon_.symbols, max_symbols)
+    scores = symbol_scores(model, environment)
+    plain_scores = scores @ plain.membership.T
+    log_plain = plain_scores - logsumexp(plain_scores, axis=0, keepdims=True)
     n = environment.n_objects
-    ref_scores = np.column_stack(
-        [scores[:, list(r)].sum(axis=1) if r else np.zeros(n) for r in referents]
+    if not model.lexicon_.relations or max_symbols < 2 or n < 2:
+        return CandidatePool(
+            plain, None, log_plain, plain.lengths, np.zeros(log_plain.shape, dtype=bool)
+        )
+    relational = relational_candidates(model, environment, max_symbols, landmark_threshold, scores)
+    own = np.zeros((n, plain.size + relational.size), dtype=bool)
+    own[relational.landmark_object, plain.size + np.arange(relational.size)] = True
+    return CandidatePool(
+        plain,
+        relational,
+        np.hstack([log_plain, relational.log_proba]),
+        np.concatenate([plain.lengths, relational.lengths]),
+        own,
     )
-    # A landmark description must itself single out one object for the model.
-    definite = p_lm.max(axis=0) >= threshold
-    rest = np.maximum(1.0 - p_lm, 1e-12)  # sum_{l != o} P_j(l), since P_j sums to one
-    out: list[tuple[tuple[str, ...], float, bool]] = []
-    for relation, gamma in model.relation_coef_.items():
-        psi = pair_features(environment, model.relation_groups_[relation]) @ gamma  # (n, n)
-        np.fill_diagonal(psi, 0.0)
-        # term[o, j] = sum_{l != o} P_j(l) psi[o, l] / sum_{l != o} P_j(l), all j at once.
-        term = (psi @ p_lm) / rest if n > 1 else np.zeros_like(p_lm)
-        total = ref_scores[:, :, None] + term[:, None, :]  # (n, n_referents, n_landmarks)
-        log_p = total - logsumexp(total, axis=0, keepdims=True)
-        words = np.array([len(r) for r in referents])[:, None] + 1 + landmarks.lengths[None, :]
-        others = np.delete(log_p, t, axis=0).max(axis=0, initial=-np.inf)
-        single = (log_p[t] > others) & (np.exp(log_p[t]) >= threshold)
-        for r, j in zip(*np.nonzero((words <= max_symbols) & definite[None, :]), strict=True):
-            text = (
-                *(symbols[i] for i in referents[r]),
-                relation,
-                *landmarks.symbols_of(int(j)),
-            )
-            out.append((text, float(np.exp(log_p[t, r, j])), bool(single[r, j])))
-    out.sort(key=lambda d: (not d[2], len(d[0]) if d[2] else -d[1], -d[1] if d[2] else 0))
-    return [GeneratedDescription(w, p, single) for w, p, single in out[:top_k]]
 
 
 # ------------------------------------------------------------------ the Incremental Algorithm

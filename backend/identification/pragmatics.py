@@ -25,15 +25,16 @@ from backend.identification.dataset import Dataset, target_distribution
 from backend.identification.describe import (
     DEFAULT_MAX_SYMBOLS,
     DEFAULT_THRESHOLD,
+    CandidatePool,
     Candidates,
     GeneratedDescription,
-    candidate_log_proba,
-    candidate_set,
+    candidate_pool,
     singles_out,
     target_index,
 )
 from backend.identification.environment import Environment
 from backend.identification.evaluation import PROTOCOLS, _fold_assignment
+from backend.identification.lexicon import StructuredDescription
 from backend.identification.model import IdentificationModel
 
 DEFAULT_ALPHA = 1.0
@@ -76,17 +77,21 @@ def rsa_describe(
 ) -> list[GeneratedDescription]:
     """The RSA speaker's ``top_k`` descriptions of ``target`` by S1(D | target), best first.
 
-    ``probability`` is the literal listener's P(target | D), as for the exact generator.
+    The alternatives are :func:`describe.candidate_pool`'s: the plain candidates and, for a
+    model with relations, the relational ones (landmark sets that single out one object at
+    ``threshold``). ``probability`` is the literal listener's P(target | D), as for the exact
+    generator.
     """
+    if top_k < 1:
+        raise ValueError(f"top_k must be at least 1, got {top_k!r}")
     t = target_index(environment, target)
-    candidates = candidate_set(model.lexicon_.symbols, max_symbols)
-    log_l0 = candidate_log_proba(model, environment, candidates)
-    log_s1 = speaker_log_proba(log_l0, candidates.lengths, alpha, cost)
+    pool = candidate_pool(model, environment, max_symbols, threshold)
+    log_s1 = speaker_log_proba(pool.speaker_log_l0, pool.lengths, alpha, cost)
     order = np.argsort(-log_s1[t], kind="stable")[:top_k]
-    single = singles_out(log_l0, t, threshold)
+    single = singles_out(pool.log_l0, t, threshold)
     return [
         GeneratedDescription(
-            candidates.symbols_of(int(i)), float(np.exp(log_l0[t, i])), bool(single[i])
+            pool.symbols_of(int(i)), float(np.exp(pool.log_l0[t, i])), bool(single[i])
         )
         for i in order
     ]
@@ -121,27 +126,71 @@ def pragmatic_proba_many(
 ) -> np.ndarray:
     """L1(o | D) for several descriptions of one environment, shape (n_descriptions, n_objects).
 
-    Each description outside the candidate set joins the speaker's alternatives for its own
-    reading only (it never changes another description's normaliser).
+    The speaker's alternatives are :func:`describe.candidate_pool`'s (plain and, for a model
+    with relations, relational). Each description outside them joins the alternatives for its
+    own reading only (it never changes another description's normaliser).
     """
     _check_rsa(alpha, cost)
-    parsed = [model.lexicon_.parse(d) for d in descriptions]
-    candidates = candidate_set(model.lexicon_.symbols, max_symbols)
-    log_l0 = candidate_log_proba(model, environment, candidates)
-    utility = alpha * (log_l0 - cost * candidates.lengths[None, :])
+    parsed = [model.lexicon_.parse_description(d) for d in descriptions]
+    pool = candidate_pool(model, environment, max_symbols)
+    utility = alpha * (pool.speaker_log_l0 - cost * pool.lengths[None, :])
     log_z = logsumexp(utility, axis=1)  # (n_objects,)
-    asked = np.array([_membership_of(candidates, d) for d in parsed])  # (n_desc, n_symbols)
-    scores = model.explain(environment, candidates.symbols)
-    per_symbol = np.column_stack([scores[s] for s in candidates.symbols])
-    asked_scores = per_symbol @ asked.T  # (n_objects, n_desc)
-    asked_log_l0 = asked_scores - logsumexp(asked_scores, axis=0, keepdims=True)
-    asked_utility = alpha * (asked_log_l0 - cost * asked.sum(axis=1)[None, :])
-    outside = asked.sum(axis=1) > max_symbols
+    asked_utility = np.empty((environment.n_objects, len(parsed)))
+    outside = np.zeros(len(parsed), dtype=bool)
+    plain = [k for k, d in enumerate(parsed) if not d.is_relational]
+    if plain:
+        asked_utility[:, plain] = _plain_utility(
+            model, environment, pool.plain, [parsed[k].referent for k in plain], alpha, cost
+        )
+        outside[plain] = [len(parsed[k].referent) > max_symbols for k in plain]
+    for k, d in enumerate(parsed):
+        if d.is_relational:
+            asked_utility[:, k], outside[k] = _relational_utility(
+                model, environment, pool, utility, d, alpha, cost
+            )
     log_z_each = np.where(
         outside[None, :], np.logaddexp(log_z[:, None], asked_utility), log_z[:, None]
     )
     log_s1 = asked_utility - log_z_each
     return np.exp(pragmatic_log_proba(log_s1)).T
+
+
+def _plain_utility(
+    model: IdentificationModel,
+    environment: Environment,
+    candidates: Candidates,
+    descriptions: Sequence[tuple[str, ...]],
+    alpha: float,
+    cost: float,
+) -> np.ndarray:
+    """The speaker's utility of plain descriptions, (n_objects, n)."""
+    asked = np.array([_membership_of(candidates, d) for d in descriptions])  # (n, n_symbols)
+    scores = model.explain(environment, candidates.symbols)
+    per_symbol = np.column_stack([scores[s] for s in candidates.symbols])
+    asked_scores = per_symbol @ asked.T  # (n_objects, n)
+    asked_log_l0 = asked_scores - logsumexp(asked_scores, axis=0, keepdims=True)
+    return alpha * (asked_log_l0 - cost * asked.sum(axis=1)[None, :])
+
+
+def _relational_utility(
+    model: IdentificationModel,
+    environment: Environment,
+    pool: CandidatePool,
+    utility: np.ndarray,
+    description: StructuredDescription,
+    alpha: float,
+    cost: float,
+) -> tuple[np.ndarray, bool]:
+    """The speaker's utility of a relational description (n_objects,), and whether it lies
+    outside the alternatives (then it is read by the model itself)."""
+    found = pool.relational.find(description) if pool.relational is not None else None
+    if found is not None:
+        return utility[:, pool.plain.size + found], False
+    scores = model.decision_function(environment, description.words)
+    log_l0 = scores - logsumexp(scores)
+    if environment.n_objects > 1:  # the landmark words' object is not the referent
+        log_l0[np.argmax(model.predict_proba(environment, description.landmark))] = -np.inf
+    return alpha * (log_l0 - cost * len(description.words)), True
 
 
 # ----------------------------------------------------------------------------- cross-validation
