@@ -1,7 +1,9 @@
 """``deixis identify``: which block of a scene does a description mean, as the robot sees it.
 
 Builds the scene in pybullet, renders the PR2's head camera, extracts the objects (no ground
-truth) and prints the model's distribution over them for each description. Heavy modules are
+truth; stacked blocks are split) and prints the model's distribution over them for each
+description, plain (``green left``) or relational (``yellow on green``) when the model has
+that relation (the default seed model has all six). Heavy modules are
 imported inside :func:`run` so that ``deixis --help`` stays fast.
 """
 
@@ -30,7 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         required=True,
         action="append",
         metavar="TEXT",
-        help='lexicon symbols, e.g. "green left"; repeat for several descriptions',
+        help='lexicon symbols, e.g. "green left", or referent words, one relation and landmark '
+        'words, e.g. "yellow on green"; repeat for several descriptions',
     )
     parser.add_argument(
         "--json", action="store_true", help="one JSON object per description per line"
