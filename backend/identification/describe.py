@@ -265,6 +265,24 @@ class RelationalLayout:
     landmark: np.ndarray  # (n,) index into the landmark candidates
     lengths: np.ndarray  # (n,) words, the relation word included
 
+    @functools.cached_property
+    def _rows(self) -> dict[tuple[int, int, frozenset[int]], int]:
+        members = self.landmarks.members
+        parts = zip(
+            self.relation.tolist(), self.referent.tolist(), self.landmark.tolist(), strict=True
+        )
+        return {(r, o, frozenset(members[j])): i for i, (r, o, j) in enumerate(parts)}
+
+    def row_of(self, description: StructuredDescription) -> int | None:
+        """The layout row of a parsed relational description (None if it is not one)."""
+        if description.relation not in self.relations or len(description.referent) > 1:
+            return None
+        column = {s: i for i, s in enumerate(self.symbols)}
+        referent = column[description.referent[0]] if description.referent else -1
+        landmark = frozenset(column[s] for s in description.landmark)
+        key = (self.relations.index(description.relation), referent, landmark)
+        return self._rows.get(key)
+
 
 @functools.lru_cache(maxsize=16)
 def relational_layout(
@@ -325,14 +343,13 @@ class RelationalCandidates:
         referent, relation, landmark = self.parts_of(i)
         return (*referent, relation, *landmark)
 
-    @functools.cached_property
-    def _positions(self) -> dict[tuple[str, ...], int]:
-        keys = (StructuredDescription(*self.parts_of(i)).key() for i in range(self.size))
-        return {key: i for i, key in enumerate(keys)}
-
     def find(self, description: StructuredDescription) -> int | None:
         """The index of a parsed relational description among the candidates (None if absent)."""
-        return self._positions.get(description.key())
+        row = self.layout.row_of(description)
+        if row is None:
+            return None
+        at = int(np.searchsorted(self.index, row))
+        return at if at < self.size and self.index[at] == row else None
 
 
 def relational_candidates(
