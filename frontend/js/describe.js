@@ -1,18 +1,21 @@
-// The describe round: the player describes the highlighted object with lexicon words (chips)
+// The describe round: the player describes the highlighted object with lexicon words (chips),
+// optionally one relation word and the other block's words after it ("red next to blue"),
 // and sees which object the model thinks the description means. Server strings go in as text.
 import { ApiError, requestWithRetry } from "./api.js";
 import { el, replaceChildren, setText } from "./dom.js";
 import { viewBox } from "./geometry.js";
 import { drawOutlines, fitCanvas } from "./outlines.js";
 import { uuid4 } from "./uuid.js";
+import { clickWord, isPressed, lexiconCount, nextStep, partsOf, removeAt, wordLabel } from "./words.js";
 
-export const MAX_WORDS = 4;
+export const MAX_WORDS = 4; // lexicon words; a relation word comes on top
 
 const $ = (id) => document.getElementById(id);
 
 const round = {
   task: null,
-  words: [], // lexicon words in the order they were clicked
+  words: [], // the words in the order they were built (the landmark's after the relation)
+  relations: [], // the relation words the serving model knows (none for a plain model)
   view: null,
   imageReady: false,
   busy: false,
@@ -50,7 +53,8 @@ export async function startDescribeRound(hooks) {
 
 /** Show the environment with the target highlighted and the lexicon as chips. */
 function showRound(task) {
-  Object.assign(round, { task, words: [], imageReady: false, busy: false, answer: null, pending: null });
+  const relations = Array.isArray(task.relations) ? task.relations : [];
+  Object.assign(round, { task, relations, words: [], imageReady: false, busy: false, answer: null, pending: null });
   round.hooks.show();
   const area = $("describe-area");
   round.view = viewBox(task.objects, task.image_width, task.image_height);
@@ -73,40 +77,74 @@ function showRound(task) {
   image.onload = ready;
   image.src = task.image_url;
   if (image.complete && image.naturalWidth > 0) ready();
-  showChips(task.lexicon);
+  showChips(task.lexicon, relations);
   $("describe-feedback").hidden = true;
   $("describe-controls").hidden = false;
   updateWords();
 }
 
-/** One toggle button per lexicon word. */
-function showChips(lexicon) {
-  const chips = lexicon.map((word) =>
-    el("button", { type: "button", class: "chip", "aria-pressed": "false", dataset: { word }, onclick: () => toggleWord(word) }, word),
-  );
-  replaceChildren($("describe-chips"), chips);
+/** A toggle button for a word; it shows the word as people read it ("next to"). */
+function chipFor(word, className) {
+  const attrs = { type: "button", class: className, "aria-pressed": "false", dataset: { word }, onclick: () => toggleWord(word) };
+  return el("button", attrs, wordLabel(word));
 }
 
-/** Add a word to the description, or remove it if it is there. */
+/** The lexicon's words as chips, and its relation words as a group of their own (if any). */
+function showChips(lexicon, relations) {
+  replaceChildren($("describe-chips"), lexicon.map((word) => chipFor(word, "chip")));
+  replaceChildren($("describe-relations"), relations.map((word) => chipFor(word, "chip relation")));
+  $("describe-relation-group").hidden = relations.length === 0;
+}
+
+/** A click on a chip: the word joins the part being built, or leaves it (words.js rules). */
 function toggleWord(word) {
   if (round.busy || round.answer) return;
   round.hooks.clearError();
-  const index = round.words.indexOf(word);
-  if (index >= 0) round.words.splice(index, 1);
-  else if (round.words.length < MAX_WORDS) round.words.push(word);
-  else round.hooks.showNotice(`At most ${MAX_WORDS} words: click a chosen word to remove it.`, 3000);
+  const { words, refused } = clickWord(round.words, word, round.relations, MAX_WORDS);
+  round.words = words;
+  if (refused) round.hooks.showNotice(refused, 3000);
   updateWords();
+}
+
+/** A click on a word of the preview removes it. */
+function removeWord(index) {
+  if (round.busy || round.answer) return;
+  round.hooks.clearError();
+  round.words = removeAt(round.words, index, round.relations);
+  updateWords();
+}
+
+/** The description built so far as a sentence of removable words. */
+function showSentence() {
+  const { words, relations } = round;
+  if (!words.length) return replaceChildren($("describe-words"), "(click words below)");
+  const frozen = round.busy || Boolean(round.answer);
+  const tokens = words.map((word, index) => {
+    const label = wordLabel(word);
+    const attrs = { type: "button", class: relations.includes(word) ? "token relation" : "token", disabled: frozen, "aria-label": `remove “${label}”`, dataset: { word }, onclick: () => removeWord(index) };
+    return el("button", attrs, label);
+  });
+  replaceChildren($("describe-words"), tokens.flatMap((token, i) => (i ? [" ", token] : [token])));
 }
 
 /** Show the description built so far and which chips are pressed. */
 function updateWords() {
-  const { words } = round;
-  setText("describe-words", words.length ? words.join(" ") : "(click words below)");
-  $("describe-stage").dataset.words = words.join(" ");
-  for (const chip of $("describe-chips").children) {
-    const on = words.includes(chip.dataset.word);
+  const { words, relations } = round;
+  showSentence();
+  const parts = partsOf(words, relations);
+  const stage = $("describe-stage");
+  stage.dataset.words = words.join(" ");
+  stage.dataset.relation = parts.relation || "";
+  stage.dataset.landmark = parts.landmark.join(" ");
+  setText("describe-hint", nextStep(words, relations));
+  const frozen = round.busy || Boolean(round.answer);
+  const full = lexiconCount(words, relations) >= MAX_WORDS;
+  for (const chip of [...$("describe-chips").children, ...$("describe-relations").children]) {
+    const word = chip.dataset.word;
+    const on = isPressed(words, word, relations);
+    const isRelation = relations.includes(word);
     chip.setAttribute("aria-pressed", String(on));
-    chip.disabled = round.busy || Boolean(round.answer) || (!on && words.length >= MAX_WORDS);
+    chip.disabled = frozen || (!on && (isRelation ? Boolean(parts.relation) : full));
   }
   $("describe-submit").disabled = round.busy || words.length === 0;
   $("describe-skip").disabled = round.busy;

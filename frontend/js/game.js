@@ -5,6 +5,7 @@ import { setText, showOnly } from "./dom.js";
 import { clientToImage, hitTest, viewBox } from "./geometry.js";
 import { PIXEL_CENTRE, drawOutlines, fitCanvas } from "./outlines.js";
 import { uuid4 } from "./uuid.js";
+import { readable } from "./words.js";
 
 const SECTIONS = ["start", "play-area", "describe-area", "done"];
 const PLAYER_KEY = "deixis.player";
@@ -183,7 +184,7 @@ function showTask(task) {
   state.hover = null;
   state.pending = null;
   state.imageReady = false;
-  setText("description", task.description);
+  setText("description", readable(task.description)); // "red next_to blue" reads "red next to blue"
   if (task.progress) showProgress(task.progress);
   const stage = $("stage");
   stage.dataset.taskId = String(task.task_id);
@@ -415,7 +416,7 @@ function showFeedback(task, outcome, selected, guess) {
   const styleOf = (id) => [selected.includes(id) ? "selected" : "idle", id === guessId ? "guess" : null];
   const size = { width: task.image_width, height: task.image_height };
   drawOutlines(canvas, task.objects, view, styleOf, $("scene-image"), size);
-  setText("feedback-description", task.description);
+  setText("feedback-description", readable(task.description));
   const you = {
     selected: `You chose ${selected.length} object${selected.length === 1 ? "" : "s"} (pink)`,
     none: "You said no object fits",

@@ -44,6 +44,8 @@ class LiveServer:
 
     url: str
     settings: Any
+    #: The FastAPI app (``app.state.services``: registry, catalogue, session factory).
+    app: Any = None
 
     def get_json(self, path: str) -> Any:
         """GET a JSON route of the server (outside the browser)."""
@@ -90,14 +92,15 @@ def serve_in_thread(data_dir: Path, name: str, **overrides: Any) -> Iterator[Liv
     }
     settings = Settings(**fields)
     port = free_port()
-    config = uvicorn.Config(create_app(settings), host="127.0.0.1", port=port, log_level="warning")
+    app = create_app(settings)
+    config = uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning")
     server = uvicorn.Server(config)
     thread = threading.Thread(target=server.run, name=name, daemon=True)
     thread.start()
     url = f"http://127.0.0.1:{port}"
     try:
         _wait_until_healthy(url, thread)
-        yield LiveServer(url, settings)
+        yield LiveServer(url, settings, app)
     finally:
         server.should_exit = True
         thread.join(timeout=15)

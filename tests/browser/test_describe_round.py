@@ -1,5 +1,6 @@
 """The describe round in real Chromium: every 3rd round the player describes the outlined
-object with word chips, submits and sees which object the model thinks is meant."""
+object with word chips (relation words included, when the serving model has them), submits and
+sees which object the model thinks is meant."""
 
 from __future__ import annotations
 
@@ -16,16 +17,33 @@ pytestmark = pytest.mark.browser
 DESCRIBE_EVERY = 3
 
 
+RELATION_LABELS = {"next_to": "next to", "left_of": "left of", "right_of": "right of",
+                   "behind": "behind", "in_front_of": "in front of", "on": "on"}
+
+
+def serve_model(server: Any, relational: bool) -> None:
+    """Make the running server serve a freshly fitted plain or relational model."""
+    from tests.browser.served_models import fit_model, serve
+
+    services = server.app.state.services
+    version = serve(services.factory, fit_model(services.factory, relational), "browser")
+    services.registry.load_active(services.factory)
+    assert services.registry.version == version
+
+
 @pytest.fixture(scope="module")
 def describe_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
-    """The real app with describe rounds on (every 3rd round), like conftest's live_server."""
+    """The real app with describe rounds on (every 3rd round), like conftest's live_server,
+    serving a model with parameters for every relation."""
     from tests.browser.conftest import serve_in_thread
 
-    yield from serve_in_thread(
+    for server in serve_in_thread(
         tmp_path_factory.mktemp("describe-data"),
         "describe-test-backend",
         describe_every=DESCRIBE_EVERY,
-    )
+    ):
+        serve_model(server, relational=True)
+        yield server
 
 
 def play_until_describe_round(page: Any, server: Any, tap: bool = False) -> dict[str, Any]:
@@ -47,6 +65,105 @@ def play_until_describe_round(page: Any, server: Any, tap: bool = False) -> dict
 def chip(page: Any, word: str) -> Any:
     """The chip of a lexicon word."""
     return page.locator(f'#describe-chips .chip[data-word="{word}"]')
+
+
+def relation_chip(page: Any, word: str) -> Any:
+    """The chip of a relation word."""
+    return page.locator(f'#describe-relations .chip[data-word="{word}"]')
+
+
+def stored_descriptions(server: Any) -> list[Any]:
+    from annotation_db.models import HumanDescription
+
+    with server.session() as session:
+        rows = list(session.scalars(select(HumanDescription).order_by(HumanDescription.id)))
+        session.expunge_all()
+    return rows
+
+
+def test_build_a_relational_description_with_the_chips(
+    page: Any, describe_server: Any, screenshot_dir: Path
+) -> None:
+    task = play_until_describe_round(page, describe_server)
+    assert task["relations"] == list(RELATION_LABELS)
+    assert page.is_visible("#describe-relation-group")
+    labels = page.locator("#describe-relations .chip").all_inner_texts()
+    assert labels == list(RELATION_LABELS.values()), "relations read as words, in their own group"
+    assert page.locator("#describe-chips .chip").all_inner_texts() == task["lexicon"]
+
+    chip(page, "red").click()
+    relation_chip(page, "next_to").click()
+    assert page.inner_text("#describe-words") == "red next to"
+    assert relation_chip(page, "next_to").get_attribute("aria-pressed") == "true"
+    assert page.is_disabled('#describe-relations .chip[data-word="left_of"]'), "one relation only"
+    assert chip(page, "red").get_attribute("aria-pressed") == "false", "now building the landmark"
+    assert "the one yours is next to" in page.inner_text("#describe-hint")
+
+    # Sent without the landmark's words: the server refuses, says why, and stores nothing.
+    before = len(stored_descriptions(describe_server))
+    with page.expect_response(lambda r: r.url.endswith("/api/descriptions")) as refused:
+        page.click("#describe-submit")
+    assert refused.value.status == 422
+    page.wait_for_selector("#error:not([hidden])")
+    assert "the relation 'next_to' needs landmark words after it" in page.inner_text("#error")
+    assert len(stored_descriptions(describe_server)) == before
+    assert page.is_hidden("#describe-feedback")
+
+    chip(page, "big").click()
+    chip(page, "blue").click()
+    assert page.inner_text("#describe-words") == "red next to big blue"
+    assert page.is_hidden("#error"), "a new click clears the refusal"
+    page.click('#describe-words .token[data-word="big"]')  # a word of the sentence removes it
+    assert page.inner_text("#describe-words") == "red next to blue"
+    stage = page.locator("#describe-stage")
+    assert (stage.get_attribute("data-relation"), stage.get_attribute("data-landmark")) == (
+        "next_to", "blue"
+    )
+    assert page.inner_text("#describe-hint") == ""
+    page.screenshot(path=str(screenshot_dir / "describe-relational.png"))
+
+    with page.expect_response(lambda r: r.url.endswith("/api/descriptions")) as answer:
+        page.click("#describe-submit")
+    assert answer.value.status == 201
+    posted = json.loads(answer.value.request.post_data)
+    assert posted["symbols"] == ["red", "next_to", "blue"], "the stored words are the lexicon's"
+    page.wait_for_selector("#describe-feedback:not([hidden])")
+    rows = [r for r in stored_descriptions(describe_server) if r.client_id == posted["client_id"]]
+    assert [(r.target, r.symbols, r.task_id) for r in rows] == [
+        (task["target"]["id"], ["red", "next_to", "blue"], answer.value.json()["task_id"])
+    ]
+    assert describe_server.app.state.services.catalog.tasks[rows[0].task_id].description == (
+        "red next_to blue"
+    )
+
+
+def test_an_identify_round_on_a_relational_description_reads_naturally(
+    page: Any, describe_server: Any
+) -> None:
+    """Another player identifies a relational description; it shows as "on green"."""
+    from annotation_db.models import Task
+
+    api, url = page.request, describe_server.url
+    author = {"X-Player-Token": api.post(url + "/api/players", data={}).json()["token"]}
+    task = api.get(url + "/api/describe-tasks/next", headers=author).json()
+    made = api.post(url + "/api/descriptions", headers=author, data={
+        "environment_id": task["environment_id"], "target": task["target"]["id"],
+        "symbols": ["white", "in_front_of", "green"], "client_id": "identify-relational-1"}).json()
+    reader = api.post(url + "/api/players", data={"display_name": "Reader"}).json()
+    with describe_server.session() as session:
+        others = [t for t in session.scalars(select(Task.id)) if t != made["task_id"]]
+    for n, task_id in enumerate(others):  # the reader has seen every other task already
+        skip = {"task_id": task_id, "outcome": "skip", "client_id": f"identify-skip-{n:04d}"}
+        assert api.post(url + "/api/selections", data=skip,
+                        headers={"X-Player-Token": reader["token"]}).status == 201
+    page.goto(url + "/")
+    page.evaluate("player => localStorage.setItem('deixis.player', JSON.stringify(player))", reader)
+    page.reload()
+    with page.expect_response(lambda r: r.url.endswith("/api/tasks/next")) as served:
+        page.click("#continue")
+    assert served.value.json()["description"] == "white in_front_of green"
+    page.wait_for_selector('#play-area:not([hidden]) #stage[data-ready="true"]')
+    assert page.inner_text("#description") == "white in front of green"
 
 
 def test_describe_two_words_submit_and_see_the_models_reading(
@@ -164,3 +281,15 @@ def test_admin_page_shows_how_often_descriptions_were_identified(
     assert ours and ours[0][4:] == ["1", "1", "100.0 %"]
     assert any(t[1] == "the model" for t in texts), "generated descriptions are listed too"
     page.locator("#describe-round").screenshot(path=str(screenshot_dir / "admin-describe.png"))
+
+
+def test_a_plain_model_offers_no_relation_chips(page: Any, describe_server: Any) -> None:
+    serve_model(describe_server, relational=False)
+    try:
+        task = play_until_describe_round(page, describe_server)
+        assert task["relations"] == []
+        assert page.is_hidden("#describe-relation-group")
+        assert page.locator("#describe-relations .chip").count() == 0
+        assert page.locator("#describe-chips .chip").all_inner_texts() == task["lexicon"]
+    finally:
+        serve_model(describe_server, relational=True)

@@ -126,3 +126,45 @@ def test_el_inserts_strings_as_text(page: Any, live_server: Any) -> None:
     }"""
     text = "<img src=x onerror=alert(1)>"
     assert run_module(page, live_server, "dom.js", script, text) == [f"{text} and bold", 0, 1]
+
+
+RELATIONS = ["next_to", "left_of", "on"]
+
+
+def test_words_build_one_relation_with_the_landmark_after_it(page: Any, live_server: Any) -> None:
+    """words.js: a click adds to the part being built (the landmark once a relation is chosen)
+    or takes the word out of it; one relation; at most 4 lexicon words; relations read as words."""
+    script = """(m, rel) => {
+        const click = (words, word) => m.clickWord(words, word, rel, 4);
+        let w = ["red"];
+        w = click(w, "next_to").words;
+        const second = click(w, "left_of");
+        w = click(w, "red").words;                  // red again: the landmark's word
+        const pressed = [m.isPressed(w, "red", rel), m.isPressed(w, "next_to", rel)];
+        const built = w.join(" ");
+        const again = click(w, "red").words.join(" "); // out of the landmark, not the referent
+        const full = click(["a", "b", "next_to", "c", "d"], "e");
+        return {
+            refusedSecond: [second.words.join(" "), second.refused],
+            built, pressed, again,
+            full: [full.words.length, full.refused],
+            noRelation: m.removeAt(["red", "next_to", "blue", "red"], 1, rel).join(" "),
+            parts: m.partsOf(["on", "green"], rel),
+            step: [m.nextStep(["red", "in_front_of"], [...rel, "in_front_of"]), m.nextStep(w, rel)],
+            read: [m.readable("red in_front_of  blue"), m.readable("green left"),
+                   m.wordLabel("on")],
+        };
+    }"""
+    result = run_module(page, live_server, "words.js", script, RELATIONS)
+    assert result["refusedSecond"][0] == "red next_to"
+    assert "One relation per description" in result["refusedSecond"][1]
+    assert "“next to”" in result["refusedSecond"][1]
+    assert result["built"] == "red next_to red"
+    assert result["pressed"] == [True, True]
+    assert result["again"] == "red next_to"
+    assert result["full"][0] == 5 and "At most 4 words" in result["full"][1]
+    assert result["noRelation"] == "red blue", "a removed relation's landmark joins the referent"
+    assert result["parts"] == {"referent": [], "relation": "on", "landmark": ["green"]}
+    hint = "Now click words for the other block, the one yours is in front of."
+    assert result["step"] == [hint, ""]
+    assert result["read"] == ["red in front of blue", "green left", "on"]
