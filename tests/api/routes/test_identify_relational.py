@@ -1,0 +1,165 @@
+"""POST /identify with relational descriptions on the app seeded from the simulator.
+
+The real app on a real SQLite store, seeded from the ``sim`` source (the 22 paper and the 6
+relational environments, their tasks and synthetic answers); its first model is trained on that
+store. The tests run in file order on one app: the last one retrains it on human answers only.
+"""
+
+from __future__ import annotations
+
+import shutil
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from backend.api import errors
+from backend.api.main import create_app
+from backend.identification.lexicon import load_lexicon
+from backend.services.bootstrap import Services
+from backend.settings import Settings
+from sim.seed import seed_descriptions
+
+ADMIN = {"Authorization": "Bearer " + "relational-admin-token-0123"}
+RELATIONS = set(load_lexicon().relations)
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def client(seed_data_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
+    """The app on a store seeded from the simulator's seed data (its cache copied, not rebuilt)."""
+    data_dir = tmp_path_factory.mktemp("identify-relational") / "data"
+    shutil.copytree(seed_data_dir, data_dir)
+    settings = Settings(
+        data_dir=data_dir,
+        seed_source="sim",
+        admin_token=ADMIN["Authorization"].split()[1],
+        submit_rate_per_minute=10_000,
+        gold_share=0.0,
+        auto_retrain_every=0,
+    )
+    with TestClient(create_app(settings)) as test_client:
+        yield test_client
+
+
+@pytest.fixture(scope="module")
+def services(client: TestClient) -> Services:
+    """The running app's services."""
+    return client.app.state.services  # type: ignore[attr-defined]
+
+
+def _identify(client: TestClient, env: str, text: str) -> dict:
+    response = client.post("/identify", json={"description": text, "environment_id": env})
+    assert response.status_code == 200, response.text
+    return response.json()
+
+
+def _best(body: dict) -> tuple[str, float]:
+    best = max(body["objects"], key=lambda o: o["probability"])
+    return best["id"], best["probability"]
+
+
+def test_red_left_of_blue_puts_most_mass_on_the_red_block_left_of_the_blue_one(
+    client: TestClient, services: Services
+) -> None:
+    # r1: red a, b, c, d in a row from left to right; blue e behind c. Left of e (within
+    # reach of "left of") is b.
+    body = _identify(client, "r1", "red left_of blue")
+    env = services.catalog.environments["r1"].environment
+    probabilities = np.array([o["probability"] for o in body["objects"]])
+    assert [o["id"] for o in body["objects"]] == list(env.object_ids)
+    np.testing.assert_allclose(probabilities.sum(), 1.0)
+    served = services.registry.current
+    assert served is not None and body["model_version"] == served.version
+    np.testing.assert_allclose(probabilities, served.model.predict_proba(env, "red left_of blue"))
+    best, p = _best(body)
+    assert best == "b" and p > 0.5
+    assert all({"red", "left_of"} <= set(o["contributions"]) for o in body["objects"])
+    assert _best(_identify(client, "r1", "red right_of blue"))[0] == "d"
+
+
+def test_stacks_are_stored_split_and_on_finds_the_upper_block(client: TestClient) -> None:
+    # r2: yellow b stands on green a, yellow e on blue d.
+    body = _identify(client, "r2", "yellow on green")
+    assert sorted(o["id"] for o in body["objects"]) == list("abcdef")
+    best, p = _best(body)
+    assert best == "b" and p > 0.5
+    assert _best(_identify(client, "r2", "on blue"))[0] == "e"
+
+
+def test_plain_descriptions_still_work_on_the_paper_environments(client: TestClient) -> None:
+    body = _identify(client, "e1_1", "green")
+    assert 0.99 < sum(o["probability"] for o in body["objects"]) < 1.01
+
+
+def test_the_lexicon_lists_the_served_models_relations(client: TestClient) -> None:
+    body = client.get("/api/lexicon").json()
+    assert set(body["relations"]) == RELATIONS
+    assert "left_of" not in body["symbols"]
+
+
+def test_a_malformed_relational_description_is_422(client: TestClient) -> None:
+    response = client.post("/identify", json={"description": "red on", "environment_id": "r2"})
+    assert response.status_code == 422
+    assert "needs landmark words" in response.json()["detail"]
+
+
+def _answer_relational_tasks_of(client: TestClient, env_id: str, services: Services) -> int:
+    """A human player answers every relational task of ``env_id`` with its intended block."""
+    player = client.post("/api/players", json={"display_name": "relational tester"}).json()
+    headers = {"X-Player-Token": player["token"]}
+    intended = {d.text: d.intended for d in seed_descriptions()[env_id]}
+    tasks = [
+        t for t in services.catalog.tasks.values()
+        if t.environment_id == env_id and RELATIONS & set(t.symbols)
+    ]
+    for k, task in enumerate(tasks):
+        answer = {
+            "task_id": task.id,
+            "outcome": "selected",
+            "selected": [intended[task.description]],
+            "client_id": f"relational-{env_id}-{k:04d}",
+        }
+        response = client.post("/api/selections", json=answer, headers=headers)
+        assert response.status_code in (200, 201), response.text
+    return len(tasks)
+
+
+def _retrain(client: TestClient, include_synthetic: bool) -> str:
+    job = client.post(
+        "/api/admin/retrain", json={"include_synthetic": include_synthetic}, headers=ADMIN
+    ).json()["job_id"]
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        state = client.get(f"/api/admin/retrain/{job}", headers=ADMIN).json()
+        if state["state"] in ("done", "failed"):
+            assert state["state"] == "done", state
+            return str(state["model_version"])
+        time.sleep(0.1)
+    raise AssertionError(f"retrain job {job} did not finish")
+
+
+def test_human_relational_answers_train_relations_and_unlearned_ones_are_422(
+    client: TestClient, services: Services
+) -> None:
+    answered = _answer_relational_tasks_of(client, "r1", services)
+    assert answered == 8
+    version = _retrain(client, include_synthetic=False)  # the human answers alone
+    served = services.registry.current
+    assert served is not None and served.version == version
+    assert served.model.n_identifications_ == answered
+    # r1's descriptions use left_of, right_of, behind and in_front_of, never on or next_to.
+    assert set(served.model.lexicon_.relations) == {"left_of", "right_of", "behind", "in_front_of"}
+    assert _best(_identify(client, "r1", "left_of blue"))[0] == "b"
+    response = client.post(
+        "/identify", json={"description": "yellow on green", "environment_id": "r2"}
+    )
+    assert response.status_code == 422
+    detail = response.json()["detail"]
+    assert detail.startswith(errors.UNKNOWN_SYMBOL_PREFIX) and "'on'" in detail
+    assert set(client.get("/api/lexicon").json()["relations"]) == set(
+        served.model.lexicon_.relations
+    )
