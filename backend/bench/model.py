@@ -3,7 +3,10 @@
 All data is SYNTHETIC (backend.identification.synthetic): 22 environments of 3-20 objects x 30
 descriptions x 10 simulated annotators = 6,600 identifications, shaped like the paper's data.
 The 66,000 and 660,000 runs use 10x and 100x as many distinct environments (not repeated
-copies), each fitted in a fresh subprocess so that its peak memory is its own.
+copies), each fitted in a fresh subprocess so that its peak memory is its own. These targets are
+about the paper's 6,600 plain identifications. One more line fits the seed data (sim.seed, also
+SYNTHETIC: the simulated crowd on the rendered scenes): its 6,600 plain identifications of the
+paper environments alone, and with the 520 relational ones, which the served seed model is.
 """
 
 from __future__ import annotations
@@ -127,6 +130,35 @@ def _predict_latency(model: IdentificationModel, quick: bool) -> dict[str, Any]:
     }
 
 
+def _seed_fits(quick: bool) -> dict[str, Any]:
+    """Newton fits on the seed data: the paper subset (plain) and plain + relational."""
+    from sim.seed import load_seed_dataset, seed_subset
+
+    seed = load_seed_dataset(progress=False)
+    out: dict[str, Any] = {}
+    for name, data in (("paper", seed_subset(seed, "paper")), ("plain_relational", seed)):
+        model = IdentificationModel()
+        wall, cpu = _best_wall_and_cpu(functools.partial(model.fit, data), 1 if quick else 3)
+        out[f"seed_{name}_fit_ms"] = wall * 1e3
+        out[f"seed_{name}_fit_cpu_ms"] = cpu * 1e3
+        out[f"seed_{name}_identifications"] = len(data)
+        out[f"seed_{name}_parameters"] = int(model.coef_.size)  # relation parameters included
+        out[f"seed_{name}_relation_rounds"] = int(model.relation_rounds_)
+        out[f"seed_{name}_converged"] = bool(model.converged_)
+    print(
+        f"   seed data (SYNTHETIC crowd), newton: paper {out['seed_paper_identifications']:,} "
+        f"plain in {out['seed_paper_fit_ms']:.0f} ms (CPU {out['seed_paper_fit_cpu_ms']:.0f} ms, "
+        f"{out['seed_paper_parameters']} parameters); plain + relational "
+        f"{out['seed_plain_relational_identifications']:,} in "
+        f"{out['seed_plain_relational_fit_ms']:.0f} ms "
+        f"(CPU {out['seed_plain_relational_fit_cpu_ms']:.0f} ms, "
+        f"{out['seed_plain_relational_parameters']} parameters, "
+        f"{out['seed_plain_relational_relation_rounds']} relation rounds, converged "
+        f"{out['seed_plain_relational_converged']})"
+    )
+    return out
+
+
 def measure_scale(n_environments: int, solvers: tuple[str, ...]) -> dict[str, Any]:
     """Generate n_environments x 30 x 10 identifications, fit with each solver, report time and
     memory (run this in a fresh process: ``python -m backend.bench.model N solver...``)."""
@@ -222,6 +254,7 @@ def run(quick: bool) -> dict[str, Any]:
     figures.update(_loss_and_fits(dataset, quick))
     figures.update(_cross_validation(dataset, quick))
     figures.update(_predict_latency(IdentificationModel().fit(dataset), quick))
+    figures.update(_seed_fits(quick))
     figures["scaling"] = _scaling(quick)
     return figures
 
