@@ -310,13 +310,13 @@ def relational_layout(
 class RelationalCandidates:
     """The relational descriptions (of a :class:`RelationalLayout`) whose landmark symbols
     single out one object of the environment, and log P(o | D; E) of every object under each,
-    ``log_proba`` (n_objects, n_candidates); ``landmark_object`` is the object each landmark
-    set singles out."""
+    ``log_proba`` (n_objects, n_candidates); ``landmark_proba`` is P(o | landmark symbols) of
+    every object under each candidate's landmark set, the same shape."""
 
     layout: RelationalLayout
     index: np.ndarray  # (n_candidates,) rows of the layout kept, ascending
     log_proba: np.ndarray
-    landmark_object: np.ndarray  # (n_candidates,) object index
+    landmark_proba: np.ndarray
 
     @property
     def size(self) -> int:
@@ -376,8 +376,7 @@ def relational_candidates(
         + terms[layout.relation[keep], :, layout.landmark[keep]].T
     )
     log_p = total - logsumexp(total, axis=0, keepdims=True)
-    landmark_object = p_lm.argmax(axis=0)[layout.landmark[keep]]
-    return RelationalCandidates(layout, keep, log_p, landmark_object)
+    return RelationalCandidates(layout, keep, log_p, p_lm[:, layout.landmark[keep]])
 
 
 def _relation_terms(
@@ -449,21 +448,21 @@ def relational_describe(
 class CandidatePool:
     """The plain candidates followed by the relational ones (None for a plain model, below 2
     words or 2 objects), as one set: ``log_l0`` (n_objects, n_plain + n_relational), ``lengths``
-    and ``own_landmark``, true where the candidate's landmark words single out the object
-    itself (a speaker never uses the referent as its own landmark)."""
+    and ``own_landmark``, the chance that a candidate's landmark words pick the object itself
+    (0 for plain candidates): a speaker does not use the referent as its own landmark."""
 
     plain: Candidates
     relational: RelationalCandidates | None
     log_l0: np.ndarray
     lengths: np.ndarray
-    own_landmark: np.ndarray  # (n_objects, n_candidates) bool
+    own_landmark: np.ndarray  # (n_objects, n_candidates) P(o | landmark symbols)
 
     @property
     def speaker_log_l0(self) -> np.ndarray:
-        """log L0 as the speaker weighs it: -inf where the landmark is the object itself."""
-        if not self.own_landmark.any():
+        """log L0 as the speaker weighs it (:func:`speaker_log_l0`)."""
+        if self.relational is None:
             return self.log_l0
-        return np.where(self.own_landmark, -np.inf, self.log_l0)
+        return speaker_log_l0(self.log_l0, self.own_landmark)
 
     @property
     def size(self) -> int:
@@ -490,21 +489,26 @@ def candidate_pool(
     scores = symbol_scores(model, environment)
     plain_scores = scores @ plain.membership.T
     log_plain = plain_scores - logsumexp(plain_scores, axis=0, keepdims=True)
-    n = environment.n_objects
-    if not model.lexicon_.relations or max_symbols < 2 or n < 2:
-        return CandidatePool(
-            plain, None, log_plain, plain.lengths, np.zeros(log_plain.shape, dtype=bool)
-        )
+    if not model.lexicon_.relations or max_symbols < 2 or environment.n_objects < 2:
+        return CandidatePool(plain, None, log_plain, plain.lengths, np.zeros_like(log_plain))
     relational = relational_candidates(model, environment, max_symbols, landmark_threshold, scores)
-    own = np.zeros((n, plain.size + relational.size), dtype=bool)
-    own[relational.landmark_object, plain.size + np.arange(relational.size)] = True
     return CandidatePool(
         plain,
         relational,
         np.hstack([log_plain, relational.log_proba]),
         np.concatenate([plain.lengths, relational.lengths]),
-        own,
+        np.hstack([np.zeros_like(log_plain), relational.landmark_proba]),
     )
+
+
+#: The smallest chance, for the speaker, that a landmark reading misses the referent.
+MIN_LANDMARK_MISS = 1e-12
+
+
+def speaker_log_l0(log_l0: np.ndarray, own_landmark: np.ndarray) -> np.ndarray:
+    """log L0(o | D) + log(1 - P(o | D_lm)): the speaker discounts a relational description by
+    the chance that its landmark words pick the referent itself (plain ones: P = 0)."""
+    return log_l0 + np.log(np.maximum(1.0 - own_landmark, MIN_LANDMARK_MISS))
 
 
 # ------------------------------------------------------------------ the Incremental Algorithm

@@ -30,11 +30,12 @@ from backend.identification.describe import (
     GeneratedDescription,
     candidate_pool,
     singles_out,
+    speaker_log_l0,
     target_index,
 )
 from backend.identification.environment import Environment
 from backend.identification.evaluation import PROTOCOLS, _fold_assignment
-from backend.identification.lexicon import StructuredDescription
+from backend.identification.lexicon import Lexicon, StructuredDescription, load_lexicon
 from backend.identification.model import IdentificationModel
 
 DEFAULT_ALPHA = 1.0
@@ -187,13 +188,25 @@ def _relational_utility(
     if found is not None:
         return utility[:, pool.plain.size + found], False
     scores = model.decision_function(environment, description.words)
-    log_l0 = scores - logsumexp(scores)
-    if environment.n_objects > 1:  # the landmark words' object is not the referent
-        log_l0[np.argmax(model.predict_proba(environment, description.landmark))] = -np.inf
+    log_l0 = speaker_log_l0(
+        scores - logsumexp(scores), model.predict_proba(environment, description.landmark)
+    )
     return alpha * (log_l0 - cost * len(description.words)), True
 
 
 # ----------------------------------------------------------------------------- cross-validation
+
+
+def _readable(
+    model: IdentificationModel, lexicon: Lexicon, words: Sequence[str]
+) -> tuple[str, ...] | None:
+    """The description as ``model`` reads it: a relation it has no parameters for (a fold
+    trained without it) is dropped with its landmark, as ``evaluation.cross_validate`` scores
+    it; None when no referent word is left (the reading is then uniform)."""
+    parsed = lexicon.parse_description(words)
+    if parsed.relation is None or parsed.relation in model.lexicon_.relations:
+        return parsed.words
+    return parsed.referent or None
 
 
 def _listener_scores(
@@ -203,24 +216,24 @@ def _listener_scores(
     alpha: float,
     cost: float,
     floor: float,
-) -> dict[str, np.ndarray]:
-    """Summed t_lklh, KL, top-1 of both listeners over the identifications in ``env_names``."""
-    sums = {f"{k}_{m}": 0.0 for k in ("literal", "pragmatic") for m in ("t_lklh", "kl", "top1")}
-    n = 0
+    lexicon: Lexicon,
+) -> dict[Any, dict[str, float]]:
+    """Per environment category: summed t_lklh, KL, top-1 of both listeners and the count of
+    identifications, over the identifications in ``env_names``."""
     wanted = set(env_names)
     answers = collections.Counter(
-        (i.environment, model.lexicon_.parse(i.description), frozenset(i.selected))
+        (i.environment, _readable(model, lexicon, i.description), frozenset(i.selected))
         for i in dataset.identifications
         if i.environment in wanted
     )
-    by_env: dict[str, list[tuple[tuple[str, ...], frozenset[str], int]]] = {}
+    by_env: dict[str, list[tuple[tuple[str, ...] | None, frozenset[str], int]]] = {}
     for (env_name, desc, selected), count in answers.items():
         by_env.setdefault(env_name, []).append((desc, selected, count))
+    out: dict[Any, dict[str, float]] = {}
     for env_name, items in by_env.items():
         env = dataset.environments[env_name]
-        descs = [d for d, _, _ in items]
-        literal = np.array([model.predict_proba(env, d) for d in descs])
-        pragmatic = pragmatic_proba_many(model, env, descs, alpha, cost)
+        sums = out.setdefault(env.category, collections.defaultdict(float))
+        literal, pragmatic = _both_listeners(model, env, [d for d, _, _ in items], alpha, cost)
         for k, (_, selected, count) in enumerate(items):
             p = target_distribution(env.object_ids, selected, floor)
             chosen = np.fromiter((o in selected for o in env.object_ids), dtype=bool)
@@ -229,8 +242,37 @@ def _listener_scores(
                 sums[f"{name}_t_lklh"] += count * q[chosen].sum()
                 sums[f"{name}_kl"] += count * float(np.sum(xlogy(p, p) - p * np.log(q)))
                 sums[f"{name}_top1"] += count * float(chosen[int(np.argmax(q))])
-            n += count
-    return {"n": np.array(n), **{k: np.array(v) for k, v in sums.items()}}
+            sums["n"] += count
+    return out
+
+
+def _both_listeners(
+    model: IdentificationModel,
+    env: Environment,
+    descriptions: Sequence[tuple[str, ...] | None],
+    alpha: float,
+    cost: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Literal and pragmatic readings (n_descriptions, n_objects); uniform for None."""
+    literal = np.full((len(descriptions), env.n_objects), 1.0 / env.n_objects)
+    pragmatic = literal.copy()
+    read = [k for k, d in enumerate(descriptions) if d is not None]
+    if read:
+        words = [d for d in descriptions if d is not None]
+        literal[read] = [model.predict_proba(env, d) for d in words]
+        pragmatic[read] = pragmatic_proba_many(model, env, words, alpha, cost)
+    return literal, pragmatic
+
+
+def _metrics(sums: dict[str, float]) -> dict[str, Any]:
+    n = sums["n"]
+    return {
+        "n_identifications": int(n),
+        **{
+            listener: {m: sums[f"{listener}_{m}"] / n for m in ("t_lklh", "kl", "top1")}
+            for listener in ("literal", "pragmatic")
+        },
+    }
 
 
 def cross_validate_listeners(
@@ -240,7 +282,8 @@ def cross_validate_listeners(
     alpha: float = DEFAULT_ALPHA,
     cost: float = DEFAULT_COST,
 ) -> dict[str, Any]:
-    """Held-out t_lklh, KL and top-1 of the literal and the pragmatic listener, side by side.
+    """Held-out t_lklh, KL and top-1 of the literal and the pragmatic listener, side by side,
+    overall and per environment category (``by_category``).
 
     The folds are ``evaluation.cross_validate``'s (one per environment or per category); each
     fold's model is trained without the held-out environments.
@@ -248,9 +291,12 @@ def cross_validate_listeners(
     if protocol not in PROTOCOLS:
         raise ValueError(f"protocol must be one of {', '.join(PROTOCOLS)}, got {protocol!r}")
     template = model if model is not None else IdentificationModel()
+    lexicon = template.lexicon if template.lexicon is not None else load_lexicon()
     names = tuple(dataset.environments)
     folds = _fold_assignment(names, [dataset.environments[n].category for n in names], protocol)
-    totals: dict[str, float] = collections.defaultdict(float)
+    per_category: dict[Any, dict[str, float]] = collections.defaultdict(
+        lambda: collections.defaultdict(float)
+    )
     for fold in np.unique(folds[folds >= 0]):
         test = [n for n, f in zip(names, folds, strict=True) if f == fold]
         train = [n for n in names if n not in test]
@@ -259,17 +305,23 @@ def cross_validate_listeners(
             continue
         fitted = IdentificationModel(lexicon=template.lexicon, **template.get_params())
         fitted.fit(train_set)
-        scores = _listener_scores(fitted, dataset, test, alpha, cost, template.target_floor)
-        for key, value in scores.items():
-            totals[key] += float(value)
-    n = totals["n"]
-    if n == 0:
+        scores = _listener_scores(
+            fitted, dataset, test, alpha, cost, template.target_floor, lexicon
+        )
+        for category, sums in scores.items():
+            for key, value in sums.items():
+                per_category[category][key] += float(value)
+    totals: dict[str, float] = collections.defaultdict(float)
+    for sums in per_category.values():
+        for key, value in sums.items():
+            totals[key] += value
+    if totals["n"] == 0:
         raise ValueError(f"leave-one-{protocol}-out found no held-out identifications")
+    categories = sorted(c for c in per_category if c is not None)
     return {
         "protocol": protocol,
         "alpha": alpha,
         "cost": cost,
-        "n_identifications": int(n),
-        "literal": {m: totals[f"literal_{m}"] / n for m in ("t_lklh", "kl", "top1")},
-        "pragmatic": {m: totals[f"pragmatic_{m}"] / n for m in ("t_lklh", "kl", "top1")},
+        **_metrics(totals),
+        "by_category": {str(c): _metrics(per_category[c]) for c in categories},
     }

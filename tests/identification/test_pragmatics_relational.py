@@ -22,9 +22,11 @@ from backend.identification.describe import (
     singles_out,
 )
 from backend.identification.environment import RAW_2D_FEATURES, Environment
+from backend.identification.evaluation import cross_validate
 from backend.identification.lexicon import load_lexicon
 from backend.identification.model import IdentificationModel
 from backend.identification.pragmatics import (
+    cross_validate_listeners,
     pragmatic_log_proba,
     pragmatic_proba,
     pragmatic_proba_many,
@@ -82,7 +84,7 @@ def row() -> Environment:
 
 
 def _relational_alternatives(model, env, max_words=3, threshold=0.5):
-    """Every [referent] relation landmark description, by loops: its words and landmark object."""
+    """Every [referent] relation landmark description, by loops: its words, P(o | landmark)."""
     symbols = model.lexicon_.symbols
     out = []
     for relation in model.relation_coef_:
@@ -93,7 +95,7 @@ def _relational_alternatives(model, env, max_words=3, threshold=0.5):
                         continue
                     p_lm = model.predict_proba(env, landmark)
                     if p_lm.max() >= threshold:
-                        out.append(((*referent, relation, *landmark), int(np.argmax(p_lm))))
+                        out.append(((*referent, relation, *landmark), p_lm))
     return out
 
 
@@ -104,9 +106,9 @@ def _brute_force_speaker(model, env, alpha, cost, extra=None):
     ]
     alternatives = plain + _relational_alternatives(model, env) + ([extra] if extra else [])
     log_l0 = np.log(np.array([model.predict_proba(env, words) for words, _ in alternatives]).T)
-    for j, (_, landmark_object) in enumerate(alternatives):
-        if landmark_object is not None:  # the referent is never its own landmark
-            log_l0[landmark_object, j] = -np.inf
+    for j, (_, p_landmark) in enumerate(alternatives):
+        if p_landmark is not None:  # discounted by the chance the landmark is the referent
+            log_l0[:, j] += np.log(np.maximum(1.0 - p_landmark, 1e-12))
     lengths = np.array([len(words) for words, _ in alternatives])
     return alternatives, speaker_log_proba(log_l0, lengths, alpha, cost)
 
@@ -115,7 +117,7 @@ def test_relational_candidates_are_every_description_with_a_definite_landmark(mo
     candidates = relational_candidates(model, row)
     expected = _relational_alternatives(model, row)
     assert [candidates.symbols_of(i) for i in range(candidates.size)] == [w for w, _ in expected]
-    np.testing.assert_array_equal(candidates.landmark_object, [o for _, o in expected])
+    np.testing.assert_allclose(candidates.landmark_proba, np.array([p for _, p in expected]).T)
     np.testing.assert_array_equal(candidates.lengths, [len(w) for w, _ in expected])
     for i in range(0, candidates.size, 23):
         p = model.predict_proba(row, candidates.symbols_of(i))
@@ -130,8 +132,8 @@ def test_the_pool_is_the_plain_then_the_relational_candidates(model, plain_model
     assert pool.symbols_of(0) == plain.symbols_of(0)
     assert pool.symbols_of(plain.size) == relational.symbols_of(0)
     np.testing.assert_array_equal(pool.log_l0[:, plain.size :], relational.log_proba)
-    assert pool.own_landmark[:, : plain.size].sum() == 0
-    assert (pool.own_landmark[:, plain.size :].sum(axis=0) == 1).all()
+    assert (pool.own_landmark[:, : plain.size] == 0).all()
+    np.testing.assert_allclose(pool.own_landmark[:, plain.size :].sum(axis=0), 1.0)
     assert candidate_pool(plain_model, row).relational is None
     assert candidate_pool(model, row, max_symbols=1).relational is None
 
@@ -167,7 +169,7 @@ def test_pragmatic_listener_with_relations_equals_brute_force(model, row, alpha,
     inside = ("red", "behind", "blue")
     plain = ("left", "red")
     outside = ("red", "next_to", "blue", "top", "small")  # 3 landmark symbols: not a candidate
-    lm_object = int(np.argmax(model.predict_proba(row, outside[2:])))
+    p_landmark = model.predict_proba(row, outside[2:])
     got = pragmatic_proba_many(model, row, [inside, plain, outside], alpha, cost)
     alternatives, log_s1 = _brute_force_speaker(model, row, alpha, cost)
     log_l1 = pragmatic_log_proba(log_s1)
@@ -175,9 +177,8 @@ def test_pragmatic_listener_with_relations_equals_brute_force(model, row, alpha,
     np.testing.assert_allclose(got[0], np.exp(log_l1[:, column[inside]]), atol=1e-12)
     np.testing.assert_allclose(got[1], np.exp(log_l1[:, column[plain]]), atol=1e-12)
     # The outside description joins the alternatives for its own reading only.
-    _, log_s1_extra = _brute_force_speaker(model, row, alpha, cost, (outside, lm_object))
+    _, log_s1_extra = _brute_force_speaker(model, row, alpha, cost, (outside, p_landmark))
     np.testing.assert_allclose(got[2], np.exp(pragmatic_log_proba(log_s1_extra)[:, -1]), atol=1e-12)
-    assert got[2][lm_object] == 0.0  # the landmark is not the referent
 
 
 def test_pragmatic_describe_proposes_a_relation_when_it_wins(model, row):
@@ -204,3 +205,25 @@ def test_a_plain_model_keeps_the_plain_speaker_and_listener_exactly(plain_model,
     for i in (0, 20, 300):
         got = pragmatic_proba(plain_model, row, plain.symbols_of(i))
         np.testing.assert_allclose(got, np.exp(log_l1[:, i]), rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("protocol", ["environment", "category"])
+def test_listeners_cross_validate_relational_data_like_cross_validate(dataset, protocol):
+    # Relational identifications only in category 1: held out by category, its fold's model has
+    # no relations, and reads those descriptions by their referent words (as cross_validate).
+    relations = set(load_lexicon().relations)
+    small = dataset.subset([f"rel_{i}" for i in range(10)])
+    kept = [
+        i
+        for i in small.identifications
+        if small.environments[i.environment].category == 1 or not relations & set(i.description)
+    ]
+    data = Dataset(small.environments, kept)
+    side_by_side = cross_validate_listeners(data, protocol)
+    reference = cross_validate(data, protocol)
+    assert side_by_side["n_identifications"] == reference.average["n_identifications"]
+    for metric in ("t_lklh", "kl", "top1"):
+        assert side_by_side["literal"][metric] == pytest.approx(reference.average[metric], rel=1e-6)
+    by_category = side_by_side["by_category"]
+    assert set(by_category) == {str(e.category) for e in data.environments.values()}
+    assert sum(c["n_identifications"] for c in by_category.values()) == len(data)
