@@ -22,7 +22,8 @@ def add_model_options(parser: argparse.ArgumentParser) -> None:
         "--data",
         metavar="DATASET.json",
         help='dataset file: {"environments": [...], "identifications": [...]} '
-        "(default: the synthetic seed dataset, built in <data_dir>/seed on first use)",
+        "(default: the synthetic seed dataset, 6,600 plain + 520 relational identifications, "
+        "built in <data_dir>/seed on first use)",
     )
     parser.add_argument("--solver", choices=SOLVERS, default="newton", help="default: newton")
     parser.add_argument(
@@ -94,6 +95,12 @@ def load_dataset(path: str) -> Dataset:
     return dataset
 
 
+def relational_count(dataset: Dataset) -> int:
+    """How many identifications of ``dataset`` have a relation word (``red left_of blue``)."""
+    relations = set(load_lexicon().relations)
+    return sum(1 for i in dataset.identifications if relations.intersection(i.description))
+
+
 def run(args: argparse.Namespace) -> int:
     """Fit, save, and print a one-screen summary."""
     model = model_from_args(args)
@@ -103,7 +110,8 @@ def run(args: argparse.Namespace) -> int:
     if out.is_dir():
         raise CommandError(f"--out {out} is a directory; give a file name such as {out}/model.json")
     print(
-        f"fitting on {len(dataset)} identifications in {len(dataset.environments)} environments "
+        f"fitting on {len(dataset)} identifications ({relational_count(dataset)} relational) in "
+        f"{len(dataset.environments)} environments "
         f"(solver {model.solver}, association {model.association}, l2 {model.l2})",
         file=sys.stderr,
     )
@@ -120,5 +128,7 @@ def run(args: argparse.Namespace) -> int:
         f"{model.n_iter_} iterations in {model.fit_seconds_ * 1000:.0f} ms, "
         f"mean KL {model.training_loss_:.4f} nats"
     )
+    relations = ", ".join(model.relation_coef_) or "none"
+    print(f"relations with parameters: {relations}")
     print(f"saved to {out}")
     return 0 if model.converged_ else 1

@@ -85,4 +85,6 @@ def test_evaluate_defaults_to_the_seed_dataset(seed_data_dir, monkeypatch, capsy
         get_settings.cache_clear()
     table = json.loads(capsys.readouterr().out)
     part = table["protocols"]["category"]
-    assert len(part["environments"]) == 22 and set(part["categories"]) == {"1", "2", "3", "4", "5"}
+    # The seed dataset: 22 paper environments (categories 1-5) and r1-r6 (category 6, relational).
+    assert len(part["environments"]) == 28
+    assert set(part["categories"]) == {"1", "2", "3", "4", "5", "6"}
