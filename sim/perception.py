@@ -43,8 +43,9 @@ class ExtractionParams:
     split_stacks: bool = True  # split a cluster at a ledge into the blocks of a stack
     flat_tolerance: float = 0.0005  # a pixel is on a horizontal face if its neighbours above
     # and below in the image are this close in height
-    min_ledge_pixels: int = 15  # a horizontal level of a cluster has at least this many pixels
+    min_ledge_pixels: int = 10  # a horizontal level of a cluster has at least this many pixels
     level_gap: float = 0.002  # horizontal pixels this far apart in height are different levels
+    level_width: float = 0.001  # a level's pixels lie within this height window
     min_step: float = 0.008  # a ledge lies at least this far below the next level up
     ledge_margin: float = 0.0005  # points this far above a ledge belong to the block on it
     seed: int = 0  # RANSAC's random stream
@@ -365,19 +366,26 @@ def _flat_pixels(
 
 
 def _levels(flat_heights: np.ndarray, params: ExtractionParams) -> list[float]:
-    """The heights of a cluster's horizontal faces (the top of each group), lowest first.
+    """The heights of a cluster's horizontal faces, lowest first.
 
-    Horizontal pixels group by height (gaps of ``level_gap`` or more part them); a group of at
-    least ``min_ledge_pixels`` is a level, kept if it lies ``min_step`` above the last one.
+    A horizontal face is flat to a fraction of a millimetre; a side face seen at a grazing angle
+    can pass the flatness test pixel by pixel, but its heights creep up row by row. So a level
+    is the densest ``level_width`` window of a group of horizontal pixels (gaps of
+    ``level_gap`` part the groups) holding ``min_ledge_pixels`` or more, kept if it lies
+    ``min_step`` above the last level; its height is that window's median.
     """
     ordered = np.sort(flat_heights)
+    dense = np.searchsorted(ordered, ordered + params.level_width, side="right")
+    dense -= np.arange(ordered.size)
     cuts = np.nonzero(np.diff(ordered) >= params.level_gap)[0] + 1
     levels: list[float] = []
-    for group in np.split(ordered, cuts):
-        if group.size >= params.min_ledge_pixels and (
-            not levels or group[-1] - levels[-1] >= params.min_step
+    for start, stop in zip(np.r_[0, cuts], np.r_[cuts, ordered.size], strict=True):
+        best = start + int(np.argmax(dense[start:stop]))
+        height = float(np.median(ordered[best : best + dense[best]]))
+        if dense[best] >= params.min_ledge_pixels and (
+            not levels or height - levels[-1] >= params.min_step
         ):
-            levels.append(float(group[-1]))
+            levels.append(height)
     return levels
 
 
@@ -406,8 +414,8 @@ def _split_stacks(
 
     A block on a bigger one leaves a ledge: part of the lower block's top face, a horizontal
     level below the cluster's top. The points above a ledge are the upper block's if they stand
-    on the ledge's footprint (two blocks side by side in one cluster do not). A block that
-    covers its support's top face entirely leaves no ledge and stays merged with it.
+    on the footprint of the points below it. A block that covers its support's top face
+    entirely (or all of it that the camera sees) leaves no ledge and stays merged with it.
     """
     labels = labels.copy()
     floors = np.zeros(labels.size)
@@ -418,10 +426,10 @@ def _split_stacks(
         members = np.nonzero(labels == label)[0]
         below = int(label)
         for ledge in _levels(heights[members[flat[members]]], params)[:-1]:
-            upper = members[heights[members] > ledge + params.ledge_margin]
-            rim = members[flat[members] & (np.abs(heights[members] - ledge) < params.level_gap)]
+            above = heights[members] > ledge + params.ledge_margin
+            upper, lower = members[above], members[~above]
             if upper.size < params.min_cluster_pixels or not _on_footprint(
-                _in_plane(points[upper], plane), _in_plane(points[rim], plane), params
+                _in_plane(points[upper], plane), _in_plane(points[lower], plane), params
             ):
                 continue
             labels[upper], floors[upper], supports[upper] = next_label, ledge, below
