@@ -207,10 +207,13 @@ class ModelVersionOut(BaseModel):
 
 
 class ImportResultOut(BaseModel):
-    """How many lines an import stored and how many were already there."""
+    """How many lines an import stored and how many were already there (selections and human
+    descriptions together), and how many of them were human descriptions."""
 
     imported: int
     skipped_duplicates: int
+    human_descriptions_imported: int = 0
+    human_descriptions_skipped: int = 0
 
 
 class ErrorOut(BaseModel):

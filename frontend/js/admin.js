@@ -357,6 +357,16 @@ async function download(event) {
   }
 }
 
+/** What an import stored: selections and human descriptions, new and already present. */
+function importSummary(body) {
+  const described = body.human_descriptions_imported || 0;
+  const describedSkipped = body.human_descriptions_skipped || 0;
+  const selections = body.imported - described;
+  const skipped = body.skipped_duplicates - describedSkipped;
+  return `Imported ${selections} selection(s) and ${described} human description(s); ` +
+    `skipped ${skipped} selection(s) and ${describedSkipped} description(s) already present.`;
+}
+
 /** Upload a JSON Lines file as exported. */
 async function importFile(event) {
   event.preventDefault();
@@ -372,8 +382,7 @@ async function importFile(event) {
   setText("import-result", `Importing ${file.name}…`);
   try {
     const { body } = await adminRequest("/api/admin/import", { method: "POST", body: form });
-    const result = `Imported ${body.imported} selection(s); skipped ${body.skipped_duplicates} already present.`;
-    setText("import-result", result);
+    setText("import-result", importSummary(body));
     await refresh();
   } catch (error) {
     setText("import-result", "");

@@ -79,5 +79,6 @@ def test_export_then_import_the_same_file_skips_every_row(
     assert answer.value.status == 200
     page.wait_for_selector("#import-result:has-text('skipped')")
     assert page.inner_text("#import-result") == (
-        f"Imported 0 selection(s); skipped {len(lines)} already present."
+        f"Imported 0 selection(s) and 0 human description(s); skipped {len(lines)} "
+        "selection(s) and 0 description(s) already present."
     )

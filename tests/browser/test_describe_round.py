@@ -283,6 +283,38 @@ def test_admin_page_shows_how_often_descriptions_were_identified(
     page.locator("#describe-round").screenshot(path=str(screenshot_dir / "admin-describe.png"))
 
 
+def test_admin_export_and_import_carry_the_human_descriptions(
+    page: Any, describe_server: Any, tmp_path: Path
+) -> None:
+    """The admin page's JSON Lines export has the players' descriptions (the relational one
+    included); importing the file again stores nothing and says so."""
+    page.goto(describe_server.url + "/admin")
+    page.fill("#admin-token", describe_server.settings.admin_token)
+    page.click("#login-button")
+    page.wait_for_selector("#dashboard:not([hidden])")
+    with page.expect_download() as download:
+        page.click("#export-jsonl")
+    path = tmp_path / "export.jsonl"
+    download.value.save_as(path)
+    lines = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    described = [line for line in lines if line["kind"] == "human_description"]
+    stored = stored_descriptions(describe_server)
+    assert [d["client_id"] for d in described] == [r.client_id for r in stored]
+    assert ["red", "next_to", "blue"] in [d["symbols"] for d in described]
+
+    page.set_input_files("#import-file", str(path))
+    with page.expect_response(lambda r: r.url.endswith("/api/admin/import")) as answer:
+        page.click("#import-button")
+    assert answer.value.status == 200
+    page.wait_for_selector("#import-result:has-text('skipped')")
+    assert page.inner_text("#import-result") == (
+        f"Imported 0 selection(s) and 0 human description(s); skipped "
+        f"{len(lines) - len(described)} selection(s) and {len(described)} description(s) "
+        "already present."
+    )
+    assert len(stored_descriptions(describe_server)) == len(stored)
+
+
 def test_a_plain_model_offers_no_relation_chips(page: Any, describe_server: Any) -> None:
     serve_model(describe_server, relational=False)
     try:

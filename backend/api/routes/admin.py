@@ -68,7 +68,7 @@ def models(session: SessionDep) -> list[ModelVersionOut]:
 
 @router.get("/export", response_class=Response)
 def export(services: ServicesDep, format: Literal["jsonl", "csv"] = Query("jsonl")) -> Response:
-    """Every selection with annotator ids, as one JSON Lines or CSV file."""
+    """Every selection and human description with annotator ids, as JSON Lines or CSV."""
     if format == "csv":
         body, media = export_csv(services.factory), "text/csv; charset=utf-8"
     else:
@@ -116,10 +116,16 @@ async def _upload_text(request: Request) -> str:
     },
 )
 async def import_selections(request: Request, services: ServicesDep) -> ImportResultOut:
-    """Import a JSON Lines file as exported (field ``file``, or the raw body): all or nothing."""
+    """Import a JSON Lines file as exported (field ``file``, or the raw body): selections and
+    human descriptions, all or nothing; lines already stored (same client_id) are skipped."""
     text = await _upload_text(request)
     try:
         result = import_jsonl(services.factory, services.catalog, text)
     except ImportFormatError as exc:
         raise HTTPException(422, str(exc)) from None
-    return ImportResultOut(imported=result.imported, skipped_duplicates=result.skipped_duplicates)
+    return ImportResultOut(
+        imported=result.imported,
+        skipped_duplicates=result.skipped_duplicates,
+        human_descriptions_imported=result.human_descriptions_imported,
+        human_descriptions_skipped=result.human_descriptions_skipped,
+    )

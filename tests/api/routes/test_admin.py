@@ -151,10 +151,12 @@ def test_import_round_trip_skips_duplicates(
         files={"file": ("x.jsonl", exported, "application/x-ndjson")},
     )
     assert response.status_code == 200
-    assert response.json() == {"imported": 0, "skipped_duplicates": len(exported.splitlines())}
+    assert response.json() == {"imported": 0, "skipped_duplicates": len(exported.splitlines()),
+                               "human_descriptions_imported": 0, "human_descriptions_skipped": 0}
     fresh = json.loads(exported.splitlines()[-1]) | {"client_id": str(uuid.uuid4())}
     raw = client.post("/api/admin/import", headers=admin, content=json.dumps(fresh) + "\n")
-    assert raw.json() == {"imported": 1, "skipped_duplicates": 0}
+    assert raw.json() == {"imported": 1, "skipped_duplicates": 0,
+                          "human_descriptions_imported": 0, "human_descriptions_skipped": 0}
 
 
 def test_bad_import_line_stores_nothing(

@@ -1,0 +1,99 @@
+"""Queries of the human descriptions (the describe round) for the admin export and import.
+
+Writes run inside the caller's transaction, so an import stores all of its lines or none.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from datetime import datetime
+from typing import Any
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from annotation_db.models import Description, HumanDescription, Player, Task, utcnow
+from annotation_db.queries import get_or_create_description
+
+
+@dataclass(frozen=True)
+class ImportedHumanDescription:
+    """A human description read from an export file (validated by the caller)."""
+
+    player_id: str
+    environment_id: str
+    target: str
+    symbols: tuple[str, ...]
+    #: The task's normalised description text.
+    text: str
+    client_id: str
+    created_at: datetime | None = None
+
+
+def human_description_export_rows(session: Session) -> list[dict[str, Any]]:
+    """Every human description with its player's name and its task's text, oldest first."""
+    query = (
+        select(HumanDescription, Player.display_name, Description.text)
+        .join(Player, Player.id == HumanDescription.player_id)
+        .join(Task, Task.id == HumanDescription.task_id)
+        .join(Description, Description.id == Task.description_id)
+        .order_by(HumanDescription.id)
+    )
+    return [
+        {
+            "description_id": h.id,
+            "client_id": h.client_id,
+            "player_id": h.player_id,
+            "display_name": name,
+            "task_id": h.task_id,
+            "environment_id": h.environment_id,
+            "target": h.target,
+            "symbols": list(h.symbols),
+            "description": text,
+            "created_at": h.created_at.isoformat(),
+        }
+        for h, name, text in session.execute(query)
+    ]
+
+
+def existing_human_description_client_ids(session: Session, client_ids: Sequence[str]) -> set[str]:
+    """Which of ``client_ids`` human descriptions are already stored under."""
+    found: set[str] = set()
+    for start in range(0, len(client_ids), 500):
+        chunk = list(client_ids[start : start + 500])
+        query = select(HumanDescription.client_id).where(HumanDescription.client_id.in_(chunk))
+        found.update(session.scalars(query))
+    return found
+
+
+def task_for_text(session: Session, environment_id: str, text: str) -> Task:
+    """The task of ``text`` in the environment, added (not gold) if new, in this transaction."""
+    description = get_or_create_description(session, text)
+    task = session.scalar(
+        select(Task).where(
+            Task.environment_id == environment_id, Task.description_id == description.id
+        )
+    )
+    if task is None:
+        task = Task(environment_id=environment_id, description_id=description.id, is_gold=False)
+        session.add(task)
+        session.flush()
+    return task
+
+
+def add_human_description(session: Session, new: ImportedHumanDescription) -> HumanDescription:
+    """Append ``new`` and, if needed, its task inside the caller's transaction."""
+    task = task_for_text(session, new.environment_id, new.text)
+    row = HumanDescription(
+        player_id=new.player_id,
+        environment_id=new.environment_id,
+        target=new.target,
+        symbols=list(new.symbols),
+        task_id=task.id,
+        client_id=new.client_id,
+        created_at=new.created_at or utcnow(),
+    )
+    session.add(row)
+    session.flush()
+    return row
