@@ -41,28 +41,97 @@ class RankedObject:
     contributions: dict[str, float]
 
 
+@dataclass(frozen=True)
+class Scores:
+    """P(o | D; E) per object and each term's contribution to the object's score.
+
+    ``terms`` are the description's words, each once (a relational description's relation word
+    carries the relation's term; its landmark words that are not also referent words carry 0).
+    """
+
+    object_ids: tuple[str, ...]
+    terms: tuple[str, ...]
+    probabilities: np.ndarray  # (n_objects,)
+    contributions: np.ndarray  # (n_objects, n_terms)
+
+    def ranked(self) -> list[RankedObject]:
+        """One :class:`RankedObject` per object, in the environment's order."""
+        table = self.contributions.tolist()
+        return [
+            RankedObject(oid, p, dict(zip(self.terms, row, strict=True)))
+            for oid, p, row in zip(self.object_ids, self.probabilities.tolist(), table, strict=True)
+        ]
+
+
+@dataclass(frozen=True)
+class SymbolTable:
+    """Every plain symbol's score contribution phi_s(o; E)^T beta_s per object of one
+    environment under one model: a column per symbol."""
+
+    column: dict[str, int]
+    scores: np.ndarray  # (n_objects, n_symbols)
+
+
+def symbol_table(served: ServedModel, env: Environment) -> SymbolTable:
+    """The per-symbol scores of ``env`` under ``served`` (computed once per model and environment).
+
+    The literal model's score is linear in the symbols, so a plain description's scores are
+    sums of these columns; the table is kept as long as both the model and ``env`` live.
+    """
+    table = served.symbol_tables.get(env)
+    if table is None:
+        symbols = served.model.lexicon_.symbols
+        parts = served.model.explain(env, symbols)
+        scores = np.column_stack([parts[s] for s in symbols])
+        scores.setflags(write=False)
+        table = SymbolTable({s: i for i, s in enumerate(symbols)}, scores)
+        served.symbol_tables[env] = table
+    return table
+
+
+def _softmax(scores: np.ndarray) -> np.ndarray:
+    e = np.exp(scores - scores.max())
+    return e / e.sum()
+
+
+def _contributions(
+    served: ServedModel, env: Environment, symbols: tuple[str, ...], relational: bool
+) -> tuple[tuple[str, ...], np.ndarray]:
+    """Each term of the description once, and its contribution per object (n_objects, n_terms)."""
+    if not relational:
+        table = symbol_table(served, env)
+        return symbols, table.scores[:, [table.column[s] for s in symbols]]
+    # explain() keys each term once: in "red next_to red" the word red is one term (the
+    # referent's), the landmark's red acts through the relation term.
+    parts = served.model.explain(env, symbols)
+    return tuple(parts), np.column_stack(list(parts.values()))
+
+
+def score(
+    served: ServedModel, env: Environment, symbols: tuple[str, ...], listener: str = "literal"
+) -> Scores:
+    """Every object of ``env`` in its order, with P(o | D; E) and per-term contributions.
+
+    ``symbols`` is a parsed description (``lexicon.parse``: each word once). The literal
+    listener's probabilities are the softmax of the summed contributions, summed over the
+    unique terms (one pass over the model); the pragmatic listener's are L1(o | D) of the RSA
+    model built on it.
+    """
+    relations = served.model.lexicon_.relations
+    relational = any(s in relations for s in symbols)
+    terms, contributions = _contributions(served, env, symbols, relational)
+    if listener == "pragmatic":
+        probabilities = pragmatic_proba(served.model, env, symbols)
+    else:
+        probabilities = _softmax(contributions.sum(axis=1))
+    return Scores(env.object_ids, terms, probabilities, contributions)
+
+
 def score_objects(
     served: ServedModel, env: Environment, symbols: tuple[str, ...], listener: str = "literal"
 ) -> list[RankedObject]:
-    """Every object of ``env`` in its order, with P(o | D; E) and per-symbol contributions.
-
-    The literal listener's probabilities are the softmax of the summed contributions (one pass
-    over the model); the pragmatic listener's are L1(o | D) of the RSA model built on it.
-    """
-    # explain() keys each term once (a relational description may repeat a word, e.g.
-    # "red next_to red"); the probabilities come from the model itself, not from re-summing.
-    contributions = served.model.explain(env, symbols)
-    terms = list(contributions)
-    per_term = np.array([contributions[t] for t in terms])  # (n_terms, n_objects)
-    if listener == "pragmatic":
-        probabilities = pragmatic_proba(served.model, env, symbols).tolist()
-    else:
-        probabilities = served.model.predict_proba(env, symbols).tolist()
-    table = per_term.T.tolist()
-    return [
-        RankedObject(oid, probabilities[i], dict(zip(terms, table[i], strict=True)))
-        for i, oid in enumerate(env.object_ids)
-    ]
+    """:func:`score` as one :class:`RankedObject` per object, in the environment's order."""
+    return score(served, env, symbols, listener).ranked()
 
 
 # ----------------------------------------------------------------------------- scenes

@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import logging
 import threading
+import weakref
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -18,14 +20,33 @@ from annotation_db.queries import active_model_version, all_model_versions
 from backend.identification.model import IdentificationModel, ModelFileError
 
 log = logging.getLogger(__name__)
+#: Parsed descriptions a served model remembers (the game's texts are few; others are parsed).
+MAX_PARSED = 4096
 
 
 @dataclass(frozen=True)
 class ServedModel:
-    """A fitted model and the stored version name that identifies it."""
+    """A fitted model and the stored version name that identifies it.
+
+    ``symbol_tables`` holds, per environment, every symbol's score contribution under this
+    model (``backend.services.identify.symbol_table``); it lives and dies with the version.
+    """
 
     version: str
     model: IdentificationModel
+    symbol_tables: weakref.WeakKeyDictionary[Any, Any] = field(
+        default_factory=weakref.WeakKeyDictionary, compare=False, repr=False
+    )
+    _parsed: dict[str, tuple[str, ...]] = field(default_factory=dict, compare=False, repr=False)
+
+    def parse(self, description: str) -> tuple[str, ...]:
+        """``description`` parsed by this model's lexicon (remembered; errors are raised)."""
+        symbols = self._parsed.get(description)
+        if symbols is None:
+            symbols = self.model.lexicon_.parse(description)
+            if len(self._parsed) < MAX_PARSED:
+                self._parsed[description] = symbols
+        return symbols
 
 
 class ModelRegistry:

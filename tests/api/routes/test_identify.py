@@ -6,12 +6,19 @@ import base64
 
 import cv2
 import numpy as np
+import pytest
 from fastapi.testclient import TestClient
 
 from backend.api import errors
-from backend.api.schemas import IdentifyResponse
+from backend.api.schemas import IdentifyRequest, IdentifyResponse
+from backend.identification.dataset import Dataset
 from backend.identification.lexicon import load_lexicon
+from backend.identification.model import IdentificationModel
+from backend.identification.pragmatics import pragmatic_proba
+from backend.identification.synthetic import random_relational_dataset
 from backend.services.bootstrap import Services
+from backend.services.identify import score, score_objects, symbol_table
+from backend.services.registry import ServedModel
 
 
 def png_base64(image: np.ndarray) -> str:
@@ -178,8 +185,6 @@ def test_png_declaring_billions_of_pixels_is_422(client: TestClient) -> None:
 def test_pragmatic_listener_is_selectable_and_differs_from_the_literal_one(
     client: TestClient, services: Services
 ) -> None:
-    from backend.identification.pragmatics import pragmatic_proba
-
     body = {"description": "left", "environment_id": "fx1"}
     literal = client.post("/identify", json=body).json()
     pragmatic = client.post("/identify", json={**body, "listener": "pragmatic"}).json()
@@ -193,3 +198,125 @@ def test_pragmatic_listener_is_selectable_and_differs_from_the_literal_one(
     assert not np.allclose(p_literal, p_pragmatic)  # answers are cached per listener too
     bad = client.post("/identify", json={**body, "listener": "telepathic"})
     assert bad.status_code == 422
+
+
+# ----------------------------------------------------------------------------- one pass
+
+
+@pytest.fixture(scope="module")
+def relational() -> tuple[ServedModel, Dataset]:
+    """A model fitted on synthetic relational identifications, served, and its data."""
+    data = random_relational_dataset(np.random.default_rng(5), 10)
+    return ServedModel("rel", IdentificationModel().fit(data)), data
+
+
+def test_a_word_in_referent_and_landmark_is_one_term_and_scores_are_the_models(
+    relational: tuple[ServedModel, Dataset],
+) -> None:
+    served, data = relational
+    env = data.environments["rel_0"]
+    symbols = served.parse("red next_to red")
+    assert symbols == ("red", "next_to", "red")  # the word is there twice
+    scores = score(served, env, symbols)
+    assert scores.terms == ("red", "next_to")  # ... but one term: the referent's
+    explained = served.model.explain(env, "red next_to red")
+    np.testing.assert_allclose(scores.contributions[:, 0], explained["red"])
+    np.testing.assert_allclose(scores.contributions[:, 1], explained["next_to"])
+    expected = served.model.predict_proba(env, "red next_to red")
+    np.testing.assert_allclose(scores.probabilities, expected, atol=1e-12)
+    # Counting 'red' twice, as summing over the words did, gives other probabilities.
+    twice = explained["red"] * 2 + explained["next_to"]
+    wrong = np.exp(twice - twice.max()) / np.exp(twice - twice.max()).sum()
+    assert not np.allclose(wrong, expected, atol=1e-6)
+
+
+def test_summed_symbol_table_equals_the_model_for_every_stored_description(
+    services: Services,
+) -> None:
+    served = services.registry.current
+    assert served is not None
+    checked = 0
+    for task in services.catalog.tasks.values():
+        env = services.catalog.environments[task.environment_id].environment
+        symbols = served.parse(" ".join(task.symbols))
+        for listener in ("literal", "pragmatic"):
+            ranked = score_objects(served, env, symbols, listener)
+            reference = (
+                served.model.predict_proba(env, symbols)
+                if listener == "literal"
+                else pragmatic_proba(served.model, env, symbols)
+            )
+            np.testing.assert_allclose([r.probability for r in ranked], reference, atol=1e-12)
+        explained = served.model.explain(env, symbols)
+        for s in symbols:
+            np.testing.assert_allclose([r.contributions[s] for r in ranked], explained[s])
+        checked += 1
+    assert checked == len(services.catalog.tasks) > 20
+
+
+def test_each_model_version_scores_with_its_own_symbol_table(
+    relational: tuple[ServedModel, Dataset],
+) -> None:
+    served, data = relational
+    env = data.environments["rel_1"]
+    other = ServedModel("rel-l2", IdentificationModel(l2=50.0).fit(data))
+    assert symbol_table(served, env) is symbol_table(served, env)  # computed once per version
+    assert symbol_table(other, env) is not symbol_table(served, env)
+    for model in (served, other):
+        np.testing.assert_allclose(
+            score(model, env, ("red", "left")).probabilities,
+            model.model.predict_proba(env, ("red", "left")),
+            atol=1e-12,
+        )
+    assert not np.allclose(
+        score(served, env, ("red", "left")).probabilities,
+        score(other, env, ("red", "left")).probabilities,
+    )
+
+
+@pytest.mark.parametrize(
+    ("content", "headers", "problem"),
+    [
+        (b"", {}, "body: Field required"),
+        (b'{"description": "left",', {"content-type": "application/json"}, "Invalid JSON"),
+        (
+            b'{"description": "left", "environment_id": "fx1"}',
+            {"content-type": "text/plain"},
+            "valid dictionary",
+        ),
+        (b"[1, 2]", {"content-type": "application/json"}, "body: Input should be an object"),
+        (
+            b'{"description": "left", "environment_id": "fx1", "extra": 1}',
+            {"content-type": "application/json"},
+            "extra: Extra inputs are not permitted",
+        ),
+        (
+            b'{"description": "", "environment_id": "fx1"}',
+            {"content-type": "application/json"},
+            "description: String should have at least 1",
+        ),
+    ],
+)
+def test_bodies_that_are_not_an_identify_request_are_one_line_422s(
+    client: TestClient, content: bytes, headers: dict[str, str], problem: str
+) -> None:
+    response = client.post("/identify", content=content, headers=headers)
+    assert response.status_code == 422
+    detail = response.json()["detail"]
+    assert detail.startswith("invalid request: ") and problem in detail and "\n" not in detail
+
+
+def test_body_without_a_content_type_is_read_as_json(client: TestClient) -> None:
+    response = client.post("/identify", content=b'{"description": "left", "environment_id": "fx1"}')
+    assert response.status_code == 200, response.text
+    assert [o["id"] for o in response.json()["objects"]] == ["a", "b", "c"]
+
+
+def test_openapi_documents_the_identify_request_body(client: TestClient) -> None:
+    operation = client.get("/openapi.json").json()["paths"]["/identify"]["post"]
+    body = operation["requestBody"]
+    assert body["required"] is True
+    schema = body["content"]["application/json"]["schema"]
+    assert schema["title"] == "IdentifyRequest" and schema["required"] == ["description"]
+    assert set(schema["properties"]) == set(IdentifyRequest.model_fields)
+    assert schema["additionalProperties"] is False
