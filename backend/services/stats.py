@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections import defaultdict
+from collections.abc import Sequence
 from typing import Any
 
 from sqlalchemy import func, select
@@ -17,6 +18,7 @@ from annotation_db.queries import (
     gold_accuracy_per_player,
 )
 from backend.identification.describe import describe
+from backend.identification.lexicon import load_lexicon
 from backend.identification.model import IdentificationModel
 from backend.services.agreement import Answer, krippendorff_alpha, mean_pairwise_jaccard
 from backend.services.catalog import Catalog
@@ -103,6 +105,16 @@ def _success(
     }
 
 
+def words_key(words: Sequence[str], relations: set[str]) -> tuple[object, ...]:
+    """An order-free key of a description: its words as a set, and for a relational one the
+    referent's and the landmark's apart (``red next_to blue`` is not ``blue next_to red``)."""
+    at = [i for i, w in enumerate(words) if w in relations]
+    if len(at) != 1:
+        return (frozenset(words),)
+    i = at[0]
+    return (frozenset(words[:i]), words[i], frozenset(words[i + 1 :]))
+
+
 def _best_first(row: dict[str, Any]) -> tuple[bool, float, int]:
     return (row["share"] is None, -(row["share"] or 0.0), -row["selections"])
 
@@ -116,7 +128,9 @@ def description_success(
     answers: dict[int, list[tuple[str, frozenset[str]]]] = defaultdict(list)
     for s in current_selections(session, synthetic=False):
         answers[s.task_id].append((s.player_id, frozenset(s.selected)))
-    task_of = {(t.environment_id, frozenset(t.symbols)): t.id for t in catalog.tasks.values()}
+    relations = set(load_lexicon().relations)
+    task_of = {(t.environment_id, words_key(t.symbols, relations)): t.id
+               for t in catalog.tasks.values()}
     rows: dict[str, list[dict[str, Any]]] = defaultdict(list)
     for h in all_human_descriptions(session):
         text = catalog.tasks[h.task_id].description if h.task_id in catalog.tasks else " ".join(
@@ -130,7 +144,7 @@ def description_success(
         for info in catalog.environments.values():
             for target in info.object_ids:
                 best = describe(model, info.environment, target, top_k=1)[0]
-                task_id = task_of.get((info.id, frozenset(best.symbols)))
+                task_id = task_of.get((info.id, words_key(best.symbols, relations)))
                 rows[info.id].append(
                     {"source": "generated", "target": target, "description": best.text,
                      "task_id": task_id} | _success(answers.get(task_id or -1, []), target)

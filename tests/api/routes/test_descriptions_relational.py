@@ -210,3 +210,35 @@ def test_the_relational_task_goes_to_another_player_and_trains_with_its_structur
     with services.factory() as session:
         dataset = training_snapshot(session, include_synthetic=False).dataset
     assert [i.description for i in dataset.identifications] == [("on", "green")]
+
+
+def test_the_admin_table_matches_descriptions_by_referent_and_landmark_apart() -> None:
+    from backend.services.stats import words_key
+
+    relations = set(load_lexicon().relations)
+    assert words_key(("red", "big", "next_to", "blue"), relations) == words_key(
+        ("big", "red", "next_to", "blue"), relations
+    )
+    assert words_key(("red", "next_to", "blue"), relations) != words_key(
+        ("blue", "next_to", "red"), relations
+    )
+    assert words_key(("green", "left"), relations) == words_key(("left", "green"), relations)
+
+
+def test_the_admin_table_lists_a_relational_human_description(
+    client: TestClient,
+    player: dict[str, str],
+    admin: dict[str, str],
+    relational_model: IdentificationModel,
+) -> None:
+    task = describe_task(client, player)
+    made = post(client, player, task, ["yellow", "left_of", "green"]).json()
+    reader = {"X-Player-Token": client.post("/api/players", json={}).json()["token"]}
+    answer = {"task_id": made["task_id"], "outcome": "selected",
+              "selected": [task["target"]["id"]], "client_id": str(uuid.uuid4())}
+    assert client.post("/api/selections", headers=reader, json=answer).status_code == 201
+    rows = client.get("/api/admin/description-stats", headers=admin).json()["rows"]
+    human = [r for r in rows if r["source"] == "human"]
+    assert [(r["description"], r["selections"], r["correct"]) for r in human] == [
+        ("yellow left_of green", 1, 1)
+    ]
