@@ -32,9 +32,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--describe",
         action="store_true",
-        help="evaluate description generation (exact, RSA, Incremental Algorithm) with the "
-        "simulated crowd and held-out identifications, and the literal against the pragmatic "
-        "listener, instead of Table I",
+        help="evaluate description generation (exact, RSA, Incremental Algorithm; relational "
+        "descriptions too when the data has relational identifications) with the simulated "
+        "crowd and held-out identifications, and the literal against the pragmatic listener, "
+        "instead of Table I",
     )
 
 
@@ -69,9 +70,10 @@ def _run_describe(
         evaluate_descriptions,
         format_describe_table,
     )
-    from sim.crowd import paper_scenes
+    from sim.crowd import paper_scenes, relational_scenes
 
-    scenes = {n: s for n, s in paper_scenes().items() if n in dataset.environments}
+    known = {**paper_scenes(), **relational_scenes()}
+    scenes = {n: s for n, s in known.items() if n in dataset.environments}
     try:
         result = evaluate_descriptions(dataset, scenes, model, protocols)
     except (DescriptionError, ValueError) as exc:
@@ -84,6 +86,6 @@ def _run_describe(
         if len(scenes) < len(dataset.environments):
             print(
                 f"(simulated listener: {len(scenes)} of {len(dataset.environments)} "
-                "environments have a paper scene of the same name)"
+                "environments have a paper or relational scene of the same name)"
             )
     return 0

@@ -31,7 +31,7 @@ from scipy.special import logsumexp
 
 from backend.identification.dataset import Dataset
 from backend.identification.environment import Environment
-from backend.identification.lexicon import StructuredDescription
+from backend.identification.lexicon import StructuredDescription, load_lexicon
 from backend.identification.model import IdentificationModel
 
 DEFAULT_MAX_SYMBOLS = 3
@@ -41,6 +41,9 @@ DEFAULT_THRESHOLD = 0.5
 #: A symbol is true of an object if P(o | {s}) is at least this share of the best object's.
 DEFAULT_EXTENSION_RATIO = 0.5
 LISTENERS = ("literal", "pragmatic")
+#: The RSA speaker's extra cost (nats) of a relational description over its words' cost
+#: (``docs/describe.md``: chosen from a sweep on the synthetic seed crowd).
+DEFAULT_RELATION_COST = 0.5
 
 
 class TargetError(ValueError):
@@ -217,7 +220,7 @@ def describe(
     pool = candidate_pool(model, environment, max_symbols, threshold)
     log_p = pool.log_l0
     if listener == "pragmatic":
-        log_p = _pragmatic(pool.speaker_log_l0, pool.lengths, None, None)
+        log_p = _pragmatic(pool.speaker_log_l0(DEFAULT_RELATION_COST), pool.lengths, None, None)
     plain = pool.plain
     log_plain = log_p[:, : plain.size]
     single = singles_out(log_plain, t, threshold)
@@ -457,12 +460,15 @@ class CandidatePool:
     lengths: np.ndarray
     own_landmark: np.ndarray  # (n_objects, n_candidates) P(o | landmark symbols)
 
-    @property
-    def speaker_log_l0(self) -> np.ndarray:
-        """log L0 as the speaker weighs it (:func:`speaker_log_l0`)."""
+    def speaker_log_l0(self, relation_cost: float = 0.0) -> np.ndarray:
+        """log L0 as the speaker weighs it (:func:`speaker_log_l0`), with ``relation_cost``
+        nats more for every relational candidate."""
+        if not (np.isfinite(relation_cost) and relation_cost >= 0):
+            raise ValueError(f"relation_cost must be a finite number >= 0, got {relation_cost!r}")
         if self.relational is None:
             return self.log_l0
-        return speaker_log_l0(self.log_l0, self.own_landmark)
+        extra = np.where(np.arange(self.size) >= self.plain.size, relation_cost, 0.0)
+        return speaker_log_l0(self.log_l0, self.own_landmark, extra)
 
     @property
     def size(self) -> int:
@@ -505,10 +511,13 @@ def candidate_pool(
 MIN_LANDMARK_MISS = 1e-12
 
 
-def speaker_log_l0(log_l0: np.ndarray, own_landmark: np.ndarray) -> np.ndarray:
-    """log L0(o | D) + log(1 - P(o | D_lm)): the speaker discounts a relational description by
-    the chance that its landmark words pick the referent itself (plain ones: P = 0)."""
-    return log_l0 + np.log(np.maximum(1.0 - own_landmark, MIN_LANDMARK_MISS))
+def speaker_log_l0(
+    log_l0: np.ndarray, own_landmark: np.ndarray, extra_cost: np.ndarray | float = 0.0
+) -> np.ndarray:
+    """log L0(o | D) + log(1 - P(o | D_lm)) - extra cost: the speaker discounts a relational
+    description by the chance that its landmark words pick the referent itself (plain ones:
+    P = 0) and by its extra cost (per candidate)."""
+    return log_l0 + np.log(np.maximum(1.0 - own_landmark, MIN_LANDMARK_MISS)) - extra_cost
 
 
 # ------------------------------------------------------------------ the Incremental Algorithm
@@ -517,16 +526,18 @@ def speaker_log_l0(log_l0: np.ndarray, own_landmark: np.ndarray) -> np.ndarray:
 def learn_preference_order(model: IdentificationModel, dataset: Dataset) -> tuple[str, ...]:
     """Symbols by mean gain in the selected objects' probability when the symbol is added.
 
-    For every identification and every symbol s of its description D, the gain is
+    For every plain identification and every symbol s of its description D, the gain is
     P(selected | D) - P(selected | D without s) under ``model`` (uniform when D is {s}),
     averaged per symbol over its uses; symbols never used come last, in lexicon order.
+    Relational identifications are left out: the Incremental Algorithm here is plain.
     """
     symbols = model.lexicon_.symbols
     total = dict.fromkeys(symbols, 0.0)
     uses = dict.fromkeys(symbols, 0)
+    lexicon = model.lexicon if model.lexicon is not None else load_lexicon()
+    parsed = ((i, lexicon.parse_description(i.description)) for i in dataset.identifications)
     answers = collections.Counter(
-        (i.environment, model.lexicon_.parse(i.description), frozenset(i.selected))
-        for i in dataset.identifications
+        (i.environment, d.referent, frozenset(i.selected)) for i, d in parsed if not d.is_relational
     )
     for (env_name, description, selected), count in answers.items():
         env = dataset.environments[env_name]

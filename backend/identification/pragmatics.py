@@ -24,6 +24,7 @@ from scipy.special import logsumexp, xlogy
 from backend.identification.dataset import Dataset, target_distribution
 from backend.identification.describe import (
     DEFAULT_MAX_SYMBOLS,
+    DEFAULT_RELATION_COST,
     DEFAULT_THRESHOLD,
     CandidatePool,
     Candidates,
@@ -75,6 +76,7 @@ def rsa_describe(
     alpha: float = DEFAULT_ALPHA,
     cost: float = DEFAULT_COST,
     threshold: float = DEFAULT_THRESHOLD,
+    relation_cost: float = DEFAULT_RELATION_COST,
 ) -> list[GeneratedDescription]:
     """The RSA speaker's ``top_k`` descriptions of ``target`` by S1(D | target), best first.
 
@@ -87,7 +89,7 @@ def rsa_describe(
         raise ValueError(f"top_k must be at least 1, got {top_k!r}")
     t = target_index(environment, target)
     pool = candidate_pool(model, environment, max_symbols, threshold)
-    log_s1 = speaker_log_proba(pool.speaker_log_l0, pool.lengths, alpha, cost)
+    log_s1 = speaker_log_proba(pool.speaker_log_l0(relation_cost), pool.lengths, alpha, cost)
     order = np.argsort(-log_s1[t], kind="stable")[:top_k]
     single = singles_out(pool.log_l0, t, threshold)
     return [
@@ -112,9 +114,12 @@ def pragmatic_proba(
     alpha: float = DEFAULT_ALPHA,
     cost: float = DEFAULT_COST,
     max_symbols: int = DEFAULT_MAX_SYMBOLS,
+    relation_cost: float = DEFAULT_RELATION_COST,
 ) -> np.ndarray:
     """L1(o | D) for every object, in the environment's order (sums to 1)."""
-    return pragmatic_proba_many(model, environment, [description], alpha, cost, max_symbols)[0]
+    return pragmatic_proba_many(
+        model, environment, [description], alpha, cost, max_symbols, relation_cost
+    )[0]
 
 
 def pragmatic_proba_many(
@@ -124,6 +129,7 @@ def pragmatic_proba_many(
     alpha: float = DEFAULT_ALPHA,
     cost: float = DEFAULT_COST,
     max_symbols: int = DEFAULT_MAX_SYMBOLS,
+    relation_cost: float = DEFAULT_RELATION_COST,
 ) -> np.ndarray:
     """L1(o | D) for several descriptions of one environment, shape (n_descriptions, n_objects).
 
@@ -134,7 +140,7 @@ def pragmatic_proba_many(
     _check_rsa(alpha, cost)
     parsed = [model.lexicon_.parse_description(d) for d in descriptions]
     pool = candidate_pool(model, environment, max_symbols)
-    utility = alpha * (pool.speaker_log_l0 - cost * pool.lengths[None, :])
+    utility = alpha * (pool.speaker_log_l0(relation_cost) - cost * pool.lengths[None, :])
     log_z = logsumexp(utility, axis=1)  # (n_objects,)
     asked_utility = np.empty((environment.n_objects, len(parsed)))
     outside = np.zeros(len(parsed), dtype=bool)
@@ -147,7 +153,7 @@ def pragmatic_proba_many(
     for k, d in enumerate(parsed):
         if d.is_relational:
             asked_utility[:, k], outside[k] = _relational_utility(
-                model, environment, pool, utility, d, alpha, cost
+                model, environment, pool, utility, d, alpha, cost, relation_cost
             )
     log_z_each = np.where(
         outside[None, :], np.logaddexp(log_z[:, None], asked_utility), log_z[:, None]
@@ -181,6 +187,7 @@ def _relational_utility(
     description: StructuredDescription,
     alpha: float,
     cost: float,
+    relation_cost: float,
 ) -> tuple[np.ndarray, bool]:
     """The speaker's utility of a relational description (n_objects,), and whether it lies
     outside the alternatives (then it is read by the model itself)."""
@@ -189,7 +196,9 @@ def _relational_utility(
         return utility[:, pool.plain.size + found], False
     scores = model.decision_function(environment, description.words)
     log_l0 = speaker_log_l0(
-        scores - logsumexp(scores), model.predict_proba(environment, description.landmark)
+        scores - logsumexp(scores),
+        model.predict_proba(environment, description.landmark),
+        relation_cost,
     )
     return alpha * (log_l0 - cost * len(description.words)), True
 
@@ -217,6 +226,7 @@ def _listener_scores(
     cost: float,
     floor: float,
     lexicon: Lexicon,
+    relation_cost: float,
 ) -> dict[Any, dict[str, float]]:
     """Per environment category: summed t_lklh, KL, top-1 of both listeners and the count of
     identifications, over the identifications in ``env_names``."""
@@ -233,7 +243,8 @@ def _listener_scores(
     for env_name, items in by_env.items():
         env = dataset.environments[env_name]
         sums = out.setdefault(env.category, collections.defaultdict(float))
-        literal, pragmatic = _both_listeners(model, env, [d for d, _, _ in items], alpha, cost)
+        descriptions = [d for d, _, _ in items]
+        literal, pragmatic = _both_listeners(model, env, descriptions, alpha, cost, relation_cost)
         for k, (_, selected, count) in enumerate(items):
             p = target_distribution(env.object_ids, selected, floor)
             chosen = np.fromiter((o in selected for o in env.object_ids), dtype=bool)
@@ -252,6 +263,7 @@ def _both_listeners(
     descriptions: Sequence[tuple[str, ...] | None],
     alpha: float,
     cost: float,
+    relation_cost: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Literal and pragmatic readings (n_descriptions, n_objects); uniform for None."""
     literal = np.full((len(descriptions), env.n_objects), 1.0 / env.n_objects)
@@ -260,7 +272,9 @@ def _both_listeners(
     if read:
         words = [d for d in descriptions if d is not None]
         literal[read] = [model.predict_proba(env, d) for d in words]
-        pragmatic[read] = pragmatic_proba_many(model, env, words, alpha, cost)
+        pragmatic[read] = pragmatic_proba_many(
+            model, env, words, alpha, cost, relation_cost=relation_cost
+        )
     return literal, pragmatic
 
 
@@ -281,6 +295,7 @@ def cross_validate_listeners(
     model: IdentificationModel | None = None,
     alpha: float = DEFAULT_ALPHA,
     cost: float = DEFAULT_COST,
+    relation_cost: float = DEFAULT_RELATION_COST,
 ) -> dict[str, Any]:
     """Held-out t_lklh, KL and top-1 of the literal and the pragmatic listener, side by side,
     overall and per environment category (``by_category``).
@@ -306,7 +321,7 @@ def cross_validate_listeners(
         fitted = IdentificationModel(lexicon=template.lexicon, **template.get_params())
         fitted.fit(train_set)
         scores = _listener_scores(
-            fitted, dataset, test, alpha, cost, template.target_floor, lexicon
+            fitted, dataset, test, alpha, cost, template.target_floor, lexicon, relation_cost
         )
         for category, sums in scores.items():
             for key, value in sums.items():
@@ -322,6 +337,7 @@ def cross_validate_listeners(
         "protocol": protocol,
         "alpha": alpha,
         "cost": cost,
+        "relation_cost": relation_cost,
         **_metrics(totals),
         "by_category": {str(c): _metrics(per_category[c]) for c in categories},
     }

@@ -99,7 +99,7 @@ def _relational_alternatives(model, env, max_words=3, threshold=0.5):
     return out
 
 
-def _brute_force_speaker(model, env, alpha, cost, extra=None):
+def _brute_force_speaker(model, env, alpha, cost, relation_cost, extra=None):
     """Alternatives (plain, relational, then ``extra``) and log S1 (objects x alternatives)."""
     plain = [
         (c, None) for k in (1, 2, 3) for c in itertools.combinations(model.lexicon_.symbols, k)
@@ -108,7 +108,7 @@ def _brute_force_speaker(model, env, alpha, cost, extra=None):
     log_l0 = np.log(np.array([model.predict_proba(env, words) for words, _ in alternatives]).T)
     for j, (_, p_landmark) in enumerate(alternatives):
         if p_landmark is not None:  # discounted by the chance the landmark is the referent
-            log_l0[:, j] += np.log(np.maximum(1.0 - p_landmark, 1e-12))
+            log_l0[:, j] += np.log(np.maximum(1.0 - p_landmark, 1e-12)) - relation_cost
     lengths = np.array([len(words) for words, _ in alternatives])
     return alternatives, speaker_log_proba(log_l0, lengths, alpha, cost)
 
@@ -156,28 +156,35 @@ def test_a_middle_block_of_a_row_needs_a_relation(model, row):
         )
 
 
-def test_rsa_speaker_with_relations_equals_brute_force(model, row):
-    alternatives, log_s1 = _brute_force_speaker(model, row, alpha=1.5, cost=0.2)
+@pytest.mark.parametrize("relation_cost", [0.0, 0.5])
+def test_rsa_speaker_with_relations_equals_brute_force(model, row, relation_cost):
+    alternatives, log_s1 = _brute_force_speaker(model, row, 1.5, 0.2, relation_cost)
     for t, target in enumerate(row.object_ids):
-        found = rsa_describe(model, row, target, top_k=6, alpha=1.5, cost=0.2)
+        found = rsa_describe(
+            model, row, target, top_k=6, alpha=1.5, cost=0.2, relation_cost=relation_cost
+        )
         best = np.argsort(-log_s1[t], kind="stable")[:6]
         assert [d.symbols for d in found] == [alternatives[i][0] for i in best]
 
 
-@pytest.mark.parametrize(("alpha", "cost"), [(1.0, 0.1), (2.0, 0.5)])
-def test_pragmatic_listener_with_relations_equals_brute_force(model, row, alpha, cost):
+@pytest.mark.parametrize(("alpha", "cost", "relation_cost"), [(1.0, 0.1, 0.0), (2.0, 0.3, 0.5)])
+def test_pragmatic_listener_with_relations_equals_brute_force(
+    model, row, alpha, cost, relation_cost
+):
     inside = ("red", "behind", "blue")
     plain = ("left", "red")
     outside = ("red", "next_to", "blue", "top", "small")  # 3 landmark symbols: not a candidate
     p_landmark = model.predict_proba(row, outside[2:])
-    got = pragmatic_proba_many(model, row, [inside, plain, outside], alpha, cost)
-    alternatives, log_s1 = _brute_force_speaker(model, row, alpha, cost)
+    asked = [inside, plain, outside]
+    got = pragmatic_proba_many(model, row, asked, alpha, cost, relation_cost=relation_cost)
+    alternatives, log_s1 = _brute_force_speaker(model, row, alpha, cost, relation_cost)
     log_l1 = pragmatic_log_proba(log_s1)
     column = {words: j for j, (words, _) in enumerate(alternatives)}
     np.testing.assert_allclose(got[0], np.exp(log_l1[:, column[inside]]), atol=1e-12)
     np.testing.assert_allclose(got[1], np.exp(log_l1[:, column[plain]]), atol=1e-12)
     # The outside description joins the alternatives for its own reading only.
-    _, log_s1_extra = _brute_force_speaker(model, row, alpha, cost, (outside, p_landmark))
+    extra = (outside, p_landmark)
+    _, log_s1_extra = _brute_force_speaker(model, row, alpha, cost, relation_cost, extra)
     np.testing.assert_allclose(got[2], np.exp(pragmatic_log_proba(log_s1_extra)[:, -1]), atol=1e-12)
 
 
@@ -227,3 +234,13 @@ def test_listeners_cross_validate_relational_data_like_cross_validate(dataset, p
     by_category = side_by_side["by_category"]
     assert set(by_category) == {str(e.category) for e in data.environments.values()}
     assert sum(c["n_identifications"] for c in by_category.values()) == len(data)
+
+
+def test_a_large_relation_cost_leaves_the_plain_speaker(model, row):
+    plain = candidate_set(model.lexicon_.symbols, 3)
+    log_s1 = speaker_log_proba(listener_log_proba(model, row, plain), plain.lengths)
+    found = rsa_describe(model, row, "o3", top_k=4, relation_cost=1e3)
+    best = np.argsort(-log_s1[3], kind="stable")[:4]
+    assert [d.symbols for d in found] == [plain.symbols_of(int(i)) for i in best]
+    with pytest.raises(ValueError, match="relation_cost"):
+        rsa_describe(model, row, "o3", relation_cost=-1.0)
