@@ -131,7 +131,7 @@ def test_current_model_reads_the_active_version(services: Services, tmp_path: Pa
 
 
 @pytest.mark.slow
-def test_sim_seed_stores_the_paper_and_relational_environments_and_trains_relations(
+def test_sim_seed_stores_the_paper_and_relational_environments_and_a_relational_model(
     tmp_path: Path, seed_data_dir: Path
 ) -> None:
     shutil.copytree(seed_data_dir, tmp_path, dirs_exist_ok=True)  # the seed cache, built once
@@ -155,12 +155,7 @@ def test_sim_seed_stores_the_paper_and_relational_environments_and_trains_relati
         assert first is not None and set(first.model.relation_coef_) == relations
         assert any(t.is_gold for t in services.catalog.tasks.values())
         _check_2d_fallback_on_paper_environments(services)
-        job = services.retrainer.submit(include_synthetic=True)  # retraining keeps the relations
-        assert services.retrainer.wait_idle(120)
-        retrained = services.registry.current
-        assert retrained is not None and retrained.version != first.version
-        assert services.retrainer.job(job).state == "done"  # type: ignore[union-attr]
-        assert set(retrained.model.relation_coef_) == relations
+        # Retraining keeps relations: tests/api/routes/test_identify_relational.py
     finally:
         services.close()
 

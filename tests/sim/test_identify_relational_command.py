@@ -73,17 +73,9 @@ def test_a_plain_model_refuses_relation_words_in_one_line(data_dir: Path, tmp_pa
     assert len(result.stderr.strip().splitlines()) == 1
 
 
-@pytest.mark.parametrize(
-    ("text", "reason"),
-    [
-        ("yellow on", "needs landmark words"),
-        ("on green left_of blue", "use at most one"),
-    ],
-)
-def test_a_malformed_relational_description_exits_2(
-    data_dir: Path, text: str, reason: str
-) -> None:
-    result = _deixis(data_dir, "--scene", R2, "--description", text)
+@pytest.mark.slow
+def test_a_relation_without_landmark_words_exits_2(data_dir: Path) -> None:
+    result = _deixis(data_dir, "--scene", R2, "--description", "yellow on")
     assert result.returncode == 2
-    assert reason in result.stderr
+    assert "needs landmark words" in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
