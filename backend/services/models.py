@@ -1,14 +1,15 @@
 """The active model outside the server (CLI, robot demo): read from the store, verified on load.
 
 On a fresh install with no store yet, the model trained on the synthetic seed data stands in
-(trained once and cached as ``<data_dir>/seed/model-<seed hash>.json``), so ``deixis identify``
-and ``deixis demo`` work before ``deixis serve`` has ever run. The seed data holds plain and
-relational descriptions, so this model has the relation parameters (``red left_of blue``,
-``yellow on green``).
+(trained once and cached as ``<data_dir>/seed/model-<seed hash>-<model code hash>.json``), so
+``deixis identify`` and ``deixis demo`` work before ``deixis serve`` has ever run. The seed data
+holds plain and relational descriptions, so this model has the relation parameters
+(``red left_of blue``, ``yellow on green``).
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 from pathlib import Path
 
@@ -67,12 +68,28 @@ def _stored_active_model(settings: Settings) -> tuple[str, IdentificationModel] 
         engine.dispose()
 
 
+#: The code and data a fitted model depends on besides its training data.
+_MODEL_CODE = (
+    "model.py", "relations.py", "features.py", "dataset.py", "lexicon.py", "lexicon.toml"
+)
+
+
+def _model_code_hash() -> str:
+    """SHA-256 of the identification code the seed model is fitted with (a change refits it)."""
+    folder = Path(__file__).resolve().parents[1] / "identification"
+    digest = hashlib.sha256()
+    for name in _MODEL_CODE:
+        digest.update(name.encode())
+        digest.update((folder / name).read_bytes())
+    return digest.hexdigest()
+
+
 def seed_model(data_dir: Path, progress: bool = True) -> IdentificationModel:
     """The default model fitted to the synthetic seed dataset (plain and relational), cached per
-    seed content hash."""
+    seed content hash and per version of the model's code."""
     from sim.seed import content_hash, load_seed_dataset, seed_dir
 
-    path = seed_dir(data_dir) / f"model-{content_hash()[:12]}.json"
+    path = seed_dir(data_dir) / f"model-{content_hash()[:12]}-{_model_code_hash()[:8]}.json"
     if path.is_file():
         try:
             return IdentificationModel.load(path)
