@@ -36,8 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from backend.identification.dataset import Dataset, Identification
-from backend.identification.environment import RAW_2D_FEATURES, RAW_3D_FEATURES, Environment
-from backend.identification.features import raw_features_2d
+from backend.identification.environment import Environment
 from sim.descriptions import (
     COLOUR_SYMBOLS,
     RELATIONS,
@@ -55,7 +54,7 @@ from sim.descriptions import (
     relational_scores,
     scene_measures,
 )
-from sim.scene import Block, Scene, load_scene, paper_scene_paths
+from sim.scene import Scene, load_scene, paper_scene_paths
 
 CROWD_SEED = 10
 N_ANNOTATORS = 10
@@ -314,38 +313,19 @@ def relational_crowd_identifications(
 
 
 def relational_environment(scene: Scene) -> Environment:
-    """The environment of a relational scene, seen by the head camera.
+    """The environment of a relational scene as the robot sees it, like the paper scenes.
 
-    The 2D features come from the rendered image with the renderer's masks and the 3D ones
-    from the ground truth (table frame): the block extraction merges a block standing on
-    another into its support, so stacks are not yet perceived (``docs/relations.md``).
+    :func:`sim.observe.observe_scene` renders the head camera, extracts the objects from RGB-D
+    (a block standing on another is split from its support at the ledge) and names them after
+    their blocks by mask overlap with the segmentation; no feature comes from the ground truth.
+    Objects are in the extraction's left-to-right order; a block the extraction misses is absent.
     """
-    from sim.camera import HEAD_CAMERA, render
-    from sim.world import build_scene, physics_client
+    from sim.observe import observe_scene  # pybullet is imported only when observing
 
-    with physics_client() as client:
-        bodies = build_scene(client, scene)
-        frame = render(client, HEAD_CAMERA)
-    masks = [frame.segmentation == bodies[b.id] for b in scene.blocks]
-    visible = [i for i, m in enumerate(masks) if m.sum() >= 20]
-    features_2d = raw_features_2d(frame.rgb, [masks[i] for i in visible])
-    features_3d = np.array([_ground_truth_3d(scene, scene.blocks[i]) for i in visible])
-    return Environment(
-        name=scene.name or "scene",
-        object_ids=tuple(scene.blocks[i].id for i in visible),
-        features=np.hstack([features_2d, features_3d]),
-        feature_names=RAW_2D_FEATURES + RAW_3D_FEATURES,
-        category=scene.category,
-    )
-
-
-def _ground_truth_3d(scene: Scene, block: Block) -> list[float]:
-    """height_3d, extent_long, extent_short, volume, centroid x/y/z of a block (table frame)."""
-    base = scene.base_height(block.id)
-    top = base + block.size[2]
-    long_side, short_side = max(block.size[:2]), min(block.size[:2])
-    return [top, long_side, short_side, long_side * short_side * top,
-            block.position[0], block.position[1], (base + top) / 2]
+    observation = observe_scene(scene)
+    if observation.environment is None:
+        raise ValueError(f"{scene.name}: the head camera found no object; check the scene file")
+    return observation.environment
 
 
 def relational_dataset(seed: int = CROWD_SEED) -> Dataset:
@@ -362,10 +342,10 @@ def relational_dataset(seed: int = CROWD_SEED) -> Dataset:
 
 
 def plain_and_relational_dataset(data_dir: Path | None = None) -> Dataset:
-    """The seed dataset (22 paper environments, plain descriptions) plus the relational one."""
-    from sim.seed import load_seed_dataset
+    """The seed dataset's 22 paper environments (plain descriptions) plus the relational ones."""
+    from sim.seed import load_seed_dataset, seed_subset
 
-    plain = load_seed_dataset(data_dir, progress=False)
+    plain = seed_subset(load_seed_dataset(data_dir, progress=False), "paper")
     relational = relational_dataset()
     return Dataset(
         {**plain.environments, **relational.environments},

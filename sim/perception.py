@@ -47,7 +47,7 @@ class ExtractionParams:
     level_gap: float = 0.002  # horizontal pixels this far apart in height are different levels
     level_width: float = 0.001  # a level's pixels lie within this height window
     min_step: float = 0.008  # a ledge lies at least this far below the next level up
-    ledge_margin: float = 0.0005  # points this far above a ledge belong to the block on it
+    ledge_margin: float = 0.0002  # points this far above a ledge belong to the block on it
     seed: int = 0  # RANSAC's random stream
 
 
