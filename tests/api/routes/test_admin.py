@@ -195,3 +195,36 @@ def test_import_refuses_client_ids_the_api_refuses(
         assert "client_id must be" in response.json()["detail"]
     with services.factory() as session:
         assert session.scalar(select(func.count()).select_from(Selection)) == before
+
+
+def test_export_and_import_carry_human_descriptions(
+    client: TestClient, admin: dict[str, str], player: dict[str, str], services: Services
+) -> None:
+    from annotation_db.models import HumanDescription
+
+    task = client.get("/api/describe-tasks/next", headers=player).json()
+    words = [task["lexicon"][10], task["lexicon"][0]]
+    made = client.post("/api/descriptions", headers=player, json={
+        "environment_id": task["environment_id"], "target": task["target"]["id"],
+        "symbols": words, "client_id": str(uuid.uuid4())}).json()
+    exported = _export(client, admin, "jsonl")
+    described = [json.loads(x) for x in exported.splitlines() if '"human_description"' in x]
+    assert [(d["description_id"], d["symbols"], d["task_id"]) for d in described] == [
+        (made["description_id"], words, made["task_id"])
+    ]
+    again = client.post("/api/admin/import", headers=admin, content=exported).json()
+    assert again["imported"] == 0
+    assert (again["human_descriptions_imported"], again["human_descriptions_skipped"]) == (0, 1)
+    # Another player's copy of it (new client id, a relation word the plain model lacks: the
+    # import takes the bundled lexicon's words) is stored with its task, served at once.
+    copy = described[0] | {"client_id": str(uuid.uuid4()), "player_id": "imported-1",
+                           "symbols": [words[0], "next_to", words[1]], "description": None}
+    copy = {k: v for k, v in copy.items() if v is not None}
+    response = client.post("/api/admin/import", headers=admin, content=json.dumps(copy))
+    assert response.status_code == 200
+    assert response.json()["human_descriptions_imported"] == 1
+    text = f"{words[0]} next_to {words[1]}"
+    assert any(t.description == text for t in services.catalog.tasks.values())
+    with services.factory() as session:
+        rows = session.scalars(select(HumanDescription.symbols).order_by(HumanDescription.id))
+        assert list(rows) == [words, [words[0], "next_to", words[1]]]
