@@ -32,7 +32,6 @@ ARM_FORCE = 300.0
 WRIST_FORCE = 60.0
 TORSO_FORCE = 1e5
 #: Seconds of each stage.
-SETTLE_S = 0.25
 APPROACH_S = 3.0
 PAUSE_S = 0.25
 CLOSE_S = 1.0
@@ -190,9 +189,8 @@ class Executor:
         def stage(name: str, started: float) -> None:
             stages[name] = round(time.perf_counter() - started, 4)
 
-        t = time.perf_counter()
-        self.run_for(SETTLE_S, lambda _: self.command_fingers(side, opening))
-        stage("settle", t)
+        # The arm starts at once; the fingers open on the way (the first quarter second of the
+        # minimum-jerk approach barely moves the arm, so they are open well before the target).
         motion_started = time.perf_counter()
         self.follow(side, plan.start, plan.approach_path, APPROACH_S, opening)
         self.run_for(PAUSE_S, lambda _: self.command_fingers(side, opening))

@@ -11,6 +11,7 @@ d and the gripper approaches perpendicular to d, tilted down from above.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,6 +38,15 @@ PAD_HALF_HEIGHT = 0.0105
 TABLE_CLEARANCE = 0.004
 #: Grasp at least this far below the object's top, so the pads hold it.
 BELOW_TOP = 0.008
+#: An object whose lowest point is this high above the table stands on another one (a stack);
+#: its pads then keep clear of the support's top (planned as an obstacle inflated by 5 mm) by
+#: this much.
+RAISED_BOTTOM = 0.02
+SUPPORT_CLEARANCE = 0.009
+#: Another object stands on this one if its lowest point is at most STACK_TOLERANCE below this
+#: one's top and the middle of its footprint is over this one's, grown by FOOTPRINT_MARGIN.
+STACK_TOLERANCE = 0.012
+FOOTPRINT_MARGIN = 0.01
 #: The open fingers leave room for an object this far behind the tool point (towards the palm);
 #: deeper, the finger links converge (measured on the converted model, 1 cm clearance).
 FREE_DEPTH = 0.025
@@ -136,11 +146,20 @@ def object_shape(points: np.ndarray) -> ObjectShape:
     )
 
 
+def floor_height(shape: ObjectShape) -> float:
+    """Height the pads must stay above: the table top, or for a block on another block the top
+    of its support (where the block's cloud ends) plus SUPPORT_CLEARANCE."""
+    if shape.bottom >= RAISED_BOTTOM:
+        return shape.bottom + SUPPORT_CLEARANCE
+    return TABLE_CLEARANCE
+
+
 def grasp_height(shape: ObjectShape, pitch_deg: float) -> float:
-    """Tool-point height: the cloud's mean, raised so the pads clear the table, below the top."""
+    """Tool-point height: the cloud's mean, raised so the pads clear the table (or the block's
+    support), below the top."""
     a = math.radians(pitch_deg)
     pad_drop = PAD_REACH * math.sin(a) + PAD_HALF_HEIGHT * math.cos(a)
-    lowest = TABLE_CLEARANCE + pad_drop
+    lowest = floor_height(shape) + pad_drop
     highest = shape.top - BELOW_TOP
     return float(min(max(shape.mean[2], lowest), max(highest, lowest)))
 
@@ -191,3 +210,22 @@ def _within_free_depth(
     position = grasp.position - shift * a
     position[2] = min(max(position[2], grasp_height(shape, grasp.pitch_deg)), shape.top - BELOW_TOP)
     return GraspCandidate(position, grasp.closing, grasp.approach_xy, grasp.pitch_deg, grasp.width)
+
+
+def objects_on(target: np.ndarray, others: Sequence[np.ndarray]) -> list[int]:
+    """Indices of the clouds in ``others`` that stand on the object whose cloud is ``target``:
+    their lowest point is near its top or above, and the middle of their footprint lies over its
+    footprint. Pulling ``target`` out would drop them."""
+    shape = object_shape(target)
+    d, e = shape.closing[:2], np.array([-shape.closing[1], shape.closing[0]])
+    half = np.array([shape.width, shape.length]) / 2 + FOOTPRINT_MARGIN
+    on = []
+    for i, cloud in enumerate(others):
+        cloud = np.asarray(cloud, dtype=np.float64)
+        if len(cloud) == 0 or float(cloud[:, 2].min()) < shape.top - STACK_TOLERANCE:
+            continue
+        offsets = (cloud[:, :2] - shape.centre[:2]) @ np.stack([d, e], axis=1)  # (n, 2)
+        middle = (offsets.max(axis=0) + offsets.min(axis=0)) / 2
+        if np.all(np.abs(middle) <= half):
+            on.append(i)
+    return on

@@ -20,7 +20,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sim.robot import pr2
-from sim.robot.grasp import GraspCandidate, GraspError, ObjectShape, grasp_candidates
+from sim.robot.grasp import (
+    RAISED_BOTTOM,
+    GraspCandidate,
+    GraspError,
+    ObjectShape,
+    grasp_candidates,
+)
 
 STEPS_PER_PHASE = 10
 PRE_GRASP_DISTANCE = 0.10
@@ -43,6 +49,11 @@ TABLE_SIZE = (1.0, 0.8, 0.04)
 PALM_PROXY = ([0.09, 0.12, 0.06, 0.02], 0.085)
 #: Planning obstacles are inflated by this margin [m] per side.
 OBSTACLE_MARGIN = 0.005
+#: The waypoint check (pre-grasp, grasp and lift as three configurations, no path between them)
+#: passes a candidate on to the path solve only with violations below these. It costs about a
+#: tenth of a path solve and rejects most candidates whose path solve would fail.
+WAYPOINT_MAX_EQ = 0.02
+WAYPOINT_MAX_INEQ = 0.02
 
 
 class PlanningError(RuntimeError):
@@ -60,6 +71,7 @@ class Attempt:
     ineq: float
     accepted: bool
     swept_clear: bool = True
+    stage: str = "path"  # "waypoints" (the cheap check) or "path" (the KOMO path solve)
 
 
 @dataclass
@@ -89,14 +101,16 @@ class GraspPlan:
         return self.path[self.grasp_slice :]
 
     def summary(self) -> dict[str, float | str]:
-        """The plan's figures for reports: arm, solve time, violations, pitch."""
+        """The plan's figures for reports: arm, solve time, violations, pitch, path solves
+        (``tries``) and waypoint checks (``checks``)."""
         return {
             "arm": self.side,
             "solve_s": round(self.solve_s, 4),
             "eq": round(self.eq, 5),
             "ineq": round(self.ineq, 5),
             "pitch_deg": self.candidate.pitch_deg,
-            "tries": len(self.attempts),
+            "tries": sum(a.stage == "path" for a in self.attempts),
+            "checks": sum(a.stage == "waypoints" for a in self.attempts),
         }
 
 
@@ -135,10 +149,12 @@ def _add_box(config, name: str, centre, size, yaw: float, contact: int, parent: 
 
 
 def _standing_box(shape: ObjectShape, margin: float) -> tuple[np.ndarray, np.ndarray, float]:
-    """An object's bounding box grown by ``margin``, standing just above the table top."""
+    """An object's bounding box grown by ``margin``, standing just above the table top (or, for
+    a block on another block, from its own bottom)."""
     centre, size, yaw = shape.box()
     top = shape.top + margin
-    bottom = 0.003  # clear of the table, which is collidable too
+    # clear of the table, which is collidable too; a block on another starts where it stands
+    bottom = shape.bottom if shape.bottom >= RAISED_BOTTOM else 0.003
     size = np.array([size[0] + 2 * margin, size[1] + 2 * margin, max(top - bottom, 0.005)])
     return np.array([centre[0], centre[1], bottom + size[2] / 2]), size, yaw
 
@@ -205,6 +221,60 @@ def _komo_problem(config, side: str, grasp: GraspCandidate, steps: int = STEPS_P
     return komo
 
 
+def _waypoint_problem(config, side: str, grasp: GraspCandidate):
+    """The grasp's three key configurations alone: pre-grasp (t = 1), grasp (t = 2) and lift
+    (t = 3), under the path problem's pose, collision and joint-limit constraints."""
+    import robotic as ry
+
+    gripper = pr2.rai_gripper_frame(side)
+    approach, g = grasp.approach, grasp.position
+    komo = ry.KOMO(config, 3.0, 1, 1, True)
+    komo.addControlObjective([], 1, 1e-1)
+    komo.addObjective([], ry.FS.accumulatedCollisions, [], ry.OT.eq, [1e1])
+    komo.addObjective([], ry.FS.jointLimits, [], ry.OT.ineq, [1e1])
+    for proxy in ("palm_proxy", f"coll_wrist_{side[0]}", f"coll_arm_{side[0]}"):
+        pair = [proxy, "target"]
+        komo.addObjective([1.0, 2.0], ry.FS.negDistance, pair, ry.OT.ineq, [1e1], [-0.005])
+    pair = [f"coll_hand_{side[0]}", "target"]
+    komo.addObjective([1.0], ry.FS.negDistance, pair, ry.OT.ineq, [1e1], [-0.005])
+    pre_grasp = g - PRE_GRASP_DISTANCE * approach
+    komo.addObjective([1.0], ry.FS.position, [gripper], ry.OT.eq, [1e1], pre_grasp)
+    komo.addObjective([2.0], ry.FS.position, [gripper], ry.OT.eq, [1e1], g)
+    lifted = g + np.array([0.0, 0.0, LIFT_HEIGHT])
+    komo.addObjective([3.0], ry.FS.position, [gripper], ry.OT.eq, [1e1], lifted)
+    komo.addObjective([1.0, 3.0], ry.FS.vectorZ, [gripper], ry.OT.eq, [1e1], -approach)
+    normal_rows = np.stack([grasp.approach_xy, [0.0, 0.0, 1.0]])
+    komo.addObjective([1.0, 3.0], ry.FS.vectorX, [gripper], ry.OT.eq, 1e1 * normal_rows)
+    return komo
+
+
+@dataclass
+class Waypoints:
+    """The waypoint check of one candidate: the three configurations and their violations."""
+
+    q: np.ndarray  # (3, 7) pre-grasp, grasp, lift
+    solve_s: float
+    eq: float
+    ineq: float
+
+    def passes(self) -> bool:
+        """Whether the candidate goes on to the path solve."""
+        return self.eq <= WAYPOINT_MAX_EQ and self.ineq <= WAYPOINT_MAX_INEQ
+
+
+def check_waypoints(world: ArmWorld, grasp: GraspCandidate) -> Waypoints:
+    """Solve the grasp's key configurations alone (a few hundredths of a second)."""
+    import robotic as ry
+
+    started = time.perf_counter()
+    komo = _waypoint_problem(world.config, world.side, grasp)
+    solver = ry.NLP_Solver(komo.nlp(), verbose=0)
+    solver.setOptions(stopTolerance=1e-3, damping=1e-1, stopEvals=STOP_EVALS)
+    result = solver.solve()
+    q = np.asarray(komo.getPath(), dtype=np.float64)
+    return Waypoints(q, time.perf_counter() - started, float(result.eq), float(result.ineq))
+
+
 def _perpendicular_rows(direction: np.ndarray) -> np.ndarray:
     """Two unit rows spanning the plane perpendicular to ``direction``."""
     u = np.cross(direction, [0.0, 0.0, 1.0])
@@ -232,6 +302,27 @@ class Solution:
         return self.eq <= MAX_EQ and self.ineq <= MAX_INEQ and self.swept_clear
 
 
+class ArmWorld:
+    """The rai planning world of one arm (PR2, table, target, obstacles).
+
+    The waypoint checks of all of an arm's candidates share one (KOMO copies it and leaves it
+    as it was). Each path solve gets its own: the collision sweep moves the arm, and a world
+    moved that way carries rai's collision state into the next solve and changes its result.
+    """
+
+    def __init__(
+        self,
+        side: str,
+        target: ObjectShape,
+        obstacles: Sequence[ObjectShape],
+        configuration: dict[str, float] | None = None,
+    ) -> None:
+        self.side = side
+        self.config = build_world(side, target, obstacles, configuration)
+        self.joint_names = list(self.config.getJointNames())
+        self.start = np.asarray(self.config.getJointState(), dtype=np.float64)
+
+
 def solve_candidate(
     side: str,
     grasp: GraspCandidate,
@@ -240,21 +331,22 @@ def solve_candidate(
     configuration: dict[str, float] | None = None,
     steps: int = STEPS_PER_PHASE,
 ) -> Solution:
-    """Solve one KOMO problem and check the motion between its slices for collisions."""
+    """Solve one KOMO path problem (in a world of its own) and check the motion between its
+    slices for collisions."""
     import robotic as ry
 
-    config = build_world(side, target, obstacles, configuration)
-    names = list(config.getJointNames())
-    start = np.asarray(config.getJointState(), dtype=np.float64)
+    world = ArmWorld(side, target, obstacles, configuration)
     started = time.perf_counter()
-    komo = _komo_problem(config, side, grasp, steps)
+    komo = _komo_problem(world.config, side, grasp, steps)
     solver = ry.NLP_Solver(komo.nlp(), verbose=0)
     solver.setOptions(stopTolerance=1e-3, damping=1e-1, stopEvals=STOP_EVALS)
     result = solver.solve()
     elapsed = time.perf_counter() - started
     path = np.asarray(komo.getPath())
-    clear = _sweep_is_clear(config, start, path, pre_grasp_slice=round(0.7 * steps) - 1)
-    return Solution(path, start, names, steps, elapsed, float(result.eq), float(result.ineq), clear)
+    pre_grasp = round(0.7 * steps) - 1
+    clear = _sweep_is_clear(world.config, world.start, path, pre_grasp_slice=pre_grasp)
+    eq, ineq = float(result.eq), float(result.ineq)
+    return Solution(path, world.start, world.joint_names, steps, elapsed, eq, ineq, clear)
 
 
 def _sweep_is_clear(config, start: np.ndarray, path: np.ndarray, pre_grasp_slice: int) -> bool:
@@ -285,47 +377,78 @@ def plan_grasp(
     sides: Sequence[str] | None = None,
 ) -> GraspPlan:
     """Plan a grasp of the object whose extracted cloud is ``target_points``, avoiding ``obstacles``
-    (other objects' clouds). Arms by reach, candidates best first; raises PlanningError."""
+    (other objects' clouds). Arms by reach, candidates best first; raises PlanningError.
+
+    Each candidate's waypoints are checked first; only those that pass get a path solve, and the
+    first acceptable path is returned. If none is, the candidates
+    whose waypoints failed get a path solve too, least violating first.
+    """
     from sim.robot.grasp import object_shape
 
     target = object_shape(target_points)
     others = [object_shape(o) for o in obstacles if len(o) >= 3]
     attempts: list[Attempt] = []
+    deferred: list[tuple[Waypoints, str, GraspCandidate]] = []
     for side in sides or arms_by_reach(target.mean):
         try:
             candidates = grasp_candidates(target_points, shoulder(side))
         except GraspError as exc:
             raise PlanningError(str(exc)) from None
+        world = ArmWorld(side, target, others, configuration)
         for grasp in candidates[:MAX_TRIES_PER_ARM]:
-            solution = solve_candidate(side, grasp, target, others, configuration)
-            if solution.eq <= MAX_EQ and solution.ineq <= MAX_INEQ and not solution.swept_clear:
-                # feasible at the slices but not between them: finer slices, once
-                slow = solve_candidate(
-                    side, grasp, target, others, configuration, 2 * solution.steps
-                )
-                slow.solve_s += solution.solve_s
-                solution = slow
-            ok = solution.acceptable()
+            waypoints = check_waypoints(world, grasp)
             attempts.append(
                 Attempt(
-                    side,
-                    grasp.pitch_deg,
-                    solution.solve_s,
-                    solution.eq,
-                    solution.ineq,
-                    ok,
-                    solution.swept_clear,
+                    side, grasp.pitch_deg, waypoints.solve_s, waypoints.eq, waypoints.ineq,
+                    waypoints.passes(), stage="waypoints",
                 )
-            )
-            if ok:
-                return GraspPlan(
-                    side, solution.joint_names, solution.start, solution.path,
-                    solution.steps - 1, 2.0 / solution.steps, grasp, solution.solve_s,
-                    solution.eq, solution.ineq, attempts,
-                )  # fmt: skip
+            )  # fmt: skip
+            if not waypoints.passes():
+                deferred.append((waypoints, side, grasp))
+                continue
+            plan = _path_plan(side, grasp, target, others, attempts, configuration)
+            if plan is not None:
+                return plan
+    deferred.sort(key=lambda item: item[0].eq + item[0].ineq)
+    for _, side, grasp in deferred:
+        plan = _path_plan(side, grasp, target, others, attempts, configuration)
+        if plan is not None:
+            return plan
     tried = ", ".join(
         f"{a.side} {a.pitch_deg:.0f} deg: eq {a.eq:.3f} ineq {a.ineq:.3f}"
         + ("" if a.swept_clear else " collides between slices")
         for a in attempts
+        if a.stage == "path"
     )
-    raise PlanningError(f"no feasible grasp motion ({tried})")
+    raise PlanningError(f"no feasible grasp motion ({tried or 'no candidate'})")
+
+
+def _path_plan(
+    side: str,
+    grasp: GraspCandidate,
+    target: ObjectShape,
+    others: Sequence[ObjectShape],
+    attempts: list[Attempt],
+    configuration: dict[str, float] | None,
+) -> GraspPlan | None:
+    """Solve one candidate's path (with finer slices once if it collides only between them);
+    record the attempt; the plan if it is acceptable."""
+    solution = solve_candidate(side, grasp, target, others, configuration)
+    if solution.eq <= MAX_EQ and solution.ineq <= MAX_INEQ and not solution.swept_clear:
+        # feasible at the slices but not between them: finer slices, once
+        slow = solve_candidate(side, grasp, target, others, configuration, 2 * solution.steps)
+        slow.solve_s += solution.solve_s
+        solution = slow
+    ok = solution.acceptable()
+    attempts.append(
+        Attempt(
+            side, grasp.pitch_deg, solution.solve_s, solution.eq, solution.ineq, ok,
+            solution.swept_clear,
+        )
+    )  # fmt: skip
+    if not ok:
+        return None
+    return GraspPlan(
+        side, solution.joint_names, solution.start, solution.path, solution.steps - 1,
+        2.0 / solution.steps, grasp, solution.solve_s, solution.eq, solution.ineq, attempts,
+    )  # fmt: skip

@@ -23,9 +23,13 @@ import pybullet as p
 
 from sim.robot import pr2
 from sim.robot.execution import ExecutionResult, Executor
-from sim.robot.grasp import GraspCandidate, GraspError, grasp_candidates
+from sim.robot.grasp import GraspCandidate, GraspError, grasp_candidates, objects_on
 from sim.robot.motion import GraspPlan, PlanningError, arms_by_reach, plan_grasp, shoulder
 from sim.scene import Scene
+
+#: Poses (metres, quaternion components, radians) that changed less than this since the last
+#: look count as unchanged: the frame taken then still shows the table as it is.
+STILL_TOLERANCE = 1e-4
 
 
 class Identifier(Protocol):
@@ -61,6 +65,8 @@ class PipelineResult:
     plan: GraspPlan | None = None
     execution: ExecutionResult | None = None
     error: str | None = None  # why the robot did not try (nothing seen, no feasible motion)
+    blocked_by: list[str] = field(default_factory=list)  # objects standing on the identified one
+    perception_reused: bool = False  # the frame of DemoSession.look() served (nothing had moved)
     timings: dict[str, float] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
@@ -74,9 +80,12 @@ class PipelineResult:
             "success": self.success,
             "plan": plan,
             "timings": {k: round(v, 4) for k, v in self.timings.items()},
+            "perception_reused": self.perception_reused,
         }
         if self.error is not None:
             out["error"] = self.error
+        if self.blocked_by:
+            out["blocked_by"] = list(self.blocked_by)
         return out
 
 
@@ -95,6 +104,7 @@ class DemoSession:
         self.executor = Executor(self.robot)
         for side in pr2.SIDES:  # parses rai's model now, not after the description arrives
             shoulder(side)
+        self._seen: tuple[np.ndarray, Any] | None = None  # (world state, observation)
 
     def close(self) -> None:
         """Disconnect the pybullet client (if this session created it)."""
@@ -117,6 +127,36 @@ class DemoSession:
 
         return observe(self.client, self.scene, self.bodies, self.camera())
 
+    def look(self) -> Any:
+        """Observe the table now and keep the observation for the next description (a viewer
+        calls this when a scene is loaded, before anyone types)."""
+        observation = self.observe()
+        self._seen = (self._world_state(), observation)
+        return observation
+
+    def current_observation(self) -> tuple[Any, bool]:
+        """The last :meth:`look` if nothing has moved since, else a fresh observation; and
+        whether it was reused.
+
+        "Nothing moved" compares the blocks' and the robot's poses with those at the look: the
+        simulator's state only decides whether a new frame would show the same thing, and never
+        enters perception or identification.
+        """
+        seen = self._seen
+        self._seen = None  # a run moves the world: the next description looks again
+        if seen is not None and np.allclose(seen[0], self._world_state(), atol=STILL_TOLERANCE):
+            return seen[1], True
+        return self.observe(), False
+
+    def _world_state(self) -> np.ndarray:
+        """Every block's position and orientation and every robot joint angle, flattened."""
+        poses = [
+            np.concatenate(p.getBasePositionAndOrientation(body, physicsClientId=self.client))
+            for body in self.bodies.values()
+        ]
+        joints = self.robot.joint_positions(sorted(self.robot.joints))
+        return np.concatenate([*poses, joints])
+
     def run(
         self,
         description: str | Sequence[str],
@@ -129,10 +169,11 @@ class DemoSession:
         self.executor.on_frame = cb.on_frame
         started = time.perf_counter()
         timings: dict[str, float] = {}
-        observation = self.observe()
+        observation, reused = self.current_observation()
         timings["perception_s"] = time.perf_counter() - started
         _call(cb.on_perception, observation)
         result = PipelineResult(symbols, {}, None, None, False, observation, timings=timings)
+        result.perception_reused = reused
         if observation.environment is None or not observation.objects:
             result.error = "the head camera sees no object on the table"
             return result
@@ -153,6 +194,9 @@ class DemoSession:
         target = objects[best].points
         others = [o.points for i, o in enumerate(objects) if i != best]
         t = time.perf_counter()
+        if self._refuse_stack(result, best):
+            result.timings["planning_s"] = time.perf_counter() - t
+            return
         try:
             side = arms_by_reach(np.asarray(target).mean(axis=0))[0]
             result.grasp = grasp_candidates(target, shoulder(side))[0]
@@ -175,6 +219,31 @@ class DemoSession:
         grasped = execution.grasped_body
         result.grasped = by_body.get(grasped) if grasped is not None else None
         result.success = result.grasped is not None and result.grasped == result.identified
+
+    def _refuse_stack(self, result: PipelineResult, best: int) -> bool:
+        """Refuse (with ``result.error``) to pull the identified block from under another one.
+
+        What stands on it comes from perception: an extracted object whose cloud starts at the
+        target's top, over its footprint (:func:`sim.robot.grasp.objects_on`).
+        """
+        objects = result.observation.objects
+        ids = result.observation.object_ids
+        others = [i for i in range(len(objects)) if i != best]
+        on_top = objects_on(objects[best].points, [objects[i].points for i in others])
+        if not on_top:
+            return False
+        result.blocked_by = [ids[others[k]] for k in on_top]
+        loads = " and ".join(self._named(oid) for oid in result.blocked_by)
+        that = "that" if len(on_top) == 1 else "those"
+        result.error = f"{self._named(ids[best])} has {loads} on it; pick {that} first"
+        return True
+
+    def _named(self, object_id: str) -> str:
+        """``the green block a`` (the scene's colour names the block, as its id does)."""
+        if object_id not in self.scene.block_ids:
+            return f"the object {object_id}"
+        colour = self.scene.block(object_id).color
+        return f"the {colour} block {object_id}" if colour else f"block {object_id}"
 
     def robot_configuration(self) -> dict[str, float]:
         """The PR2's current joint angles by name (the planner starts from them)."""

@@ -34,3 +34,15 @@ def make_box_cloud(
 def box_cloud() -> Callable[..., np.ndarray]:
     """``box_cloud(centre_xy, size, yaw_deg)``: a synthetic extracted point cloud of a box."""
     return make_box_cloud
+
+
+@pytest.fixture(scope="session")
+def relational_model(seed_data_dir):
+    """SYNTHETIC: a model fitted on the seed and relational crowd data (simulated annotators),
+    so it has parameters for the relation words."""
+    from backend.identification.model import IdentificationModel
+    from sim.crowd import plain_and_relational_dataset
+
+    model = IdentificationModel().fit(plain_and_relational_dataset(seed_data_dir))
+    assert {"left_of", "on"} <= set(model.lexicon_.relations)
+    return model

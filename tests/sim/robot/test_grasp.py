@@ -9,10 +9,16 @@ import pytest
 
 from sim.robot.grasp import (
     MAX_GRASP_WIDTH,
+    PAD_HALF_HEIGHT,
+    PAD_REACH,
+    SUPPORT_CLEARANCE,
+    TABLE_CLEARANCE,
     GraspError,
+    floor_height,
     grasp_candidates,
     grasp_height,
     object_shape,
+    objects_on,
     thinnest_direction,
 )
 
@@ -99,3 +105,33 @@ def test_no_point_reaches_deeper_into_the_gripper_than_the_free_depth(box_cloud)
     for c in grasp_candidates(points, np.array([0.0, -0.55, 0.3])):
         depth = np.max((c.position - points) @ c.approach)
         assert depth <= FREE_DEPTH + 1e-6 or c.position[2] == pytest.approx(0.04 - 0.008)
+
+
+def _raised(cloud: np.ndarray, dz: float) -> np.ndarray:
+    """The same cloud moved up by ``dz`` (a block standing on another one that tall)."""
+    return cloud + np.array([0.0, 0.0, dz])
+
+
+def test_a_block_on_another_is_found_on_it_and_its_neighbours_are_not(box_cloud):
+    support = box_cloud((0.1, 0.0), (0.08, 0.08, 0.05), 10.0)
+    on_top = _raised(box_cloud((0.11, 0.01), (0.04, 0.04, 0.04), 0.0, seed=1), 0.05)
+    beside = box_cloud((0.22, 0.0), (0.04, 0.04, 0.08), 0.0, seed=2)  # taller, next to it
+    on_the_neighbour = _raised(box_cloud((0.22, 0.0), (0.03, 0.03, 0.03), 0.0, seed=3), 0.08)
+    others = [beside, on_top, on_the_neighbour]
+    assert objects_on(support, others) == [1]
+    assert objects_on(on_top, [support, beside]) == []  # what stands under it is not on it
+    assert objects_on(beside, [support, on_top, on_the_neighbour]) == [2]
+
+
+def test_a_stacked_block_is_grasped_with_the_pads_above_its_support(box_cloud):
+    """The pads (reaching below the tool point) keep clear of the support's top face."""
+    top = _raised(box_cloud((0.1, 0.0), (0.04, 0.04, 0.04), 0.0), 0.05)
+    shape = object_shape(top)
+    assert floor_height(shape) == pytest.approx(shape.bottom + SUPPORT_CLEARANCE)
+    for candidate in grasp_candidates(top, np.array([0.3, -0.5, 0.9])):
+        a = math.radians(candidate.pitch_deg)
+        pad_bottom = candidate.position[2] - PAD_REACH * math.sin(a) - PAD_HALF_HEIGHT * math.cos(a)
+        assert pad_bottom >= 0.05 + SUPPORT_CLEARANCE - 1e-6, candidate.pitch_deg
+        assert candidate.position[2] <= shape.top
+    on_table = object_shape(box_cloud((0.1, 0.0), (0.04, 0.04, 0.04), 0.0))
+    assert floor_height(on_table) == TABLE_CLEARANCE

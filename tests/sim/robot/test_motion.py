@@ -62,3 +62,22 @@ def test_the_workspace_corners_are_reachable(corner, box_cloud):
     y = corner[1] * (WORKSPACE.half_y - 0.025)
     plan = motion.plan_grasp(box_cloud((x, y), (0.04, 0.04, 0.04), 0.0))
     assert plan.eq <= motion.MAX_EQ and plan.ineq <= motion.MAX_INEQ
+
+
+def test_the_waypoint_check_screens_candidates_before_their_path_solve(box_cloud):
+    from sim.robot.grasp import grasp_candidates, object_shape
+
+    near = box_cloud((0.1, 0.0), (0.04, 0.04, 0.04), 0.0)
+    far = box_cloud((0.0, 1.5), (0.04, 0.04, 0.04), 0.0)
+    world = motion.ArmWorld("right", object_shape(near), [])
+    passed = motion.check_waypoints(world, grasp_candidates(near, motion.shoulder("right"))[0])
+    assert passed.passes() and passed.q.shape == (3, 7)
+    far_world = motion.ArmWorld("right", object_shape(far), [])
+    failed = motion.check_waypoints(far_world, grasp_candidates(far, motion.shoulder("right"))[0])
+    assert not failed.passes() and failed.eq > 10 * motion.WAYPOINT_MAX_EQ
+    plan = motion.plan_grasp(near)
+    stages = [a.stage for a in plan.attempts]
+    assert stages[0] == "waypoints" and stages[-1] == "path"
+    checked = [a for a in plan.attempts if a.stage == "waypoints"]
+    assert checked[-1].accepted  # the accepted path's candidate passed its check first
+    assert plan.summary()["checks"] == len(checked)

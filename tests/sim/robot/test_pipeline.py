@@ -83,3 +83,85 @@ def test_scene_errors_name_the_problem(tmp_path, model_file, capsys):
     argv = ["demo", "--headless", "--scene", str(bad), "--description", "red"]
     assert main([*argv, "--model", str(model_file)]) == 2
     assert "block 'a'" in capsys.readouterr().err
+
+
+def _relational_scene(name: str) -> Scene:
+    from sim.descriptions import relational_scene_paths
+    from sim.scene import load_scene
+
+    return load_scene(next(p for p in relational_scene_paths() if p.stem == name))
+
+
+def _run(session, model, text: str):  # type: ignore[no-untyped-def]
+    return session.run(text, model, model.lexicon_.parse(text))
+
+
+def test_a_relational_description_lifts_the_block_it_means(relational_model):
+    """r1: four red cubes in a row, a blue one behind; b is the red block left of the blue one."""
+    from sim.robot.pipeline import DemoSession
+
+    with DemoSession(_relational_scene("r1")) as session:
+        result = _run(session, relational_model, "red left_of blue")
+    assert result.description == ("red", "left_of", "blue")
+    assert result.identified == "b"
+    assert result.grasped == "b" and result.success, result.error
+
+
+def test_the_top_block_of_a_stack_is_picked_and_its_support_refused(relational_model):
+    """r2: yellow b stands on green a. "green" means a, which the robot must not pull out from
+    under b; "yellow on green" lifts b off a, and a stays where it was."""
+    from sim.robot.pipeline import DemoSession
+
+    with DemoSession(_relational_scene("r2")) as session:
+        arm = pr2_arm_angles(session)
+        session.look()  # as the live view does when the scene is loaded
+        refused = _run(session, relational_model, "green")
+        assert refused.perception_reused
+        assert refused.identified == "a"
+        assert refused.plan is None and refused.grasped is None and not refused.success
+        assert refused.blocked_by == ["b"]
+        assert refused.error == "the green block a has the yellow block b on it; pick that first"
+        assert refused.to_dict()["blocked_by"] == ["b"]
+        np.testing.assert_allclose(pr2_arm_angles(session), arm, atol=1e-6)  # it did not move
+        support_before = _position(session, "a")
+        result = _run(session, relational_model, "yellow on green")
+        assert result.identified == "b"
+        assert result.grasped == "b" and result.success, result.error
+        support_moved = np.linalg.norm(_position(session, "a") - support_before)
+        assert support_moved < 0.005, f"the support moved {support_moved * 100:.1f} cm"
+
+
+def pr2_arm_angles(session) -> np.ndarray:  # type: ignore[no-untyped-def]
+    from sim.robot import pr2
+
+    return np.concatenate([session.robot.joint_positions(pr2.arm_joints(s)) for s in pr2.SIDES])
+
+
+def _position(session, block: str) -> np.ndarray:  # type: ignore[no-untyped-def]
+    import pybullet as p
+
+    body = session.bodies[block]
+    return np.array(p.getBasePositionAndOrientation(body, physicsClientId=session.client)[0])
+
+
+def test_a_look_before_the_description_is_reused_only_while_nothing_moves():
+    import pybullet as p
+
+    from sim.robot.pipeline import DemoSession
+
+    scene, red = _one_red_block_scene(seed=11)
+    with DemoSession(scene) as session:
+        looked = session.look()
+        observation, reused = session.current_observation()
+        assert reused and observation is looked
+        again, reused = session.current_observation()  # a look serves one description
+        assert not reused and again is not looked
+        session.look()
+        body = session.bodies[red]
+        p.resetBasePositionAndOrientation(
+            body, (0.0, -0.05, 0.03), (0, 0, 0, 1), physicsClientId=session.client
+        )
+        observation, reused = session.current_observation()
+        assert not reused and observation is not looked
+        moved = observation.objects[observation.object_ids.index(red)].points.mean(axis=0)
+        assert np.linalg.norm(moved[:2] - [0.0, -0.05]) < 0.02  # the new frame sees it moved
