@@ -381,10 +381,10 @@ def _levels(flat_heights: np.ndarray, params: ExtractionParams) -> list[float]:
     levels: list[float] = []
     for start, stop in zip(np.r_[0, cuts], np.r_[cuts, ordered.size], strict=True):
         best = start + int(np.argmax(dense[start:stop]))
-        height = float(np.median(ordered[best : best + dense[best]]))
-        if dense[best] >= params.min_ledge_pixels and (
-            not levels or height - levels[-1] >= params.min_step
-        ):
+        if dense[best] < params.min_ledge_pixels:
+            continue
+        height = float(ordered[best + dense[best] // 2])  # the window's median
+        if not levels or height - levels[-1] >= params.min_step:
             levels.append(height)
     return levels
 
@@ -393,11 +393,11 @@ def _stack_candidates(labels: np.ndarray, heights: np.ndarray, min_step: float) 
     """Labels whose horizontal pixels (``labels``, ``heights``) span ``min_step`` or more."""
     if labels.size == 0:
         return labels
-    top = np.full(int(labels.max()) + 1, -np.inf)
-    low = np.full(top.size, np.inf)
-    np.maximum.at(top, labels, heights)
-    np.minimum.at(low, labels, heights)
-    return np.nonzero(top - low >= min_step)[0]
+    order = np.argsort(labels, kind="stable")
+    ordered, values = labels[order], heights[order]
+    starts = np.concatenate([[0], np.nonzero(np.diff(ordered))[0] + 1])
+    spans = np.maximum.reduceat(values, starts) - np.minimum.reduceat(values, starts)
+    return ordered[starts][spans >= min_step]
 
 
 def _split_stacks(

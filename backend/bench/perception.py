@@ -2,13 +2,18 @@
 
 Over the 22 paper environments (``--quick``: the first five): render time and extraction time
 per 640x480 frame (medians), blocks found / missed / merged and the median mask IoU against the
-renderer's segmentation; then ``deixis identify`` end to end in a subprocess for one scene and
-five descriptions (start-up included), with a model fitted on SYNTHETIC simulated annotators.
+renderer's segmentation; the same scores on random scenes, on the six relational scenes (three
+stacks) and on random scenes with stacks (:func:`random_stack_scene`, stacks of different and of
+the same colour), with the extraction time of the stack scenes with and without stack splitting;
+then ``deixis identify`` end to end in a subprocess for one scene and five descriptions
+(start-up included), with a model fitted on SYNTHETIC simulated annotators.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import math
 import os
 import resource
 import statistics
@@ -20,6 +25,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from sim.scene import COLORS, Block, Scene, parse_scene
 
 ROOT = Path(__file__).resolve().parents[2]
 DESCRIPTIONS = ("green left", "tall", "red right", "small", "blue top")
@@ -127,6 +134,150 @@ def _generated_scores(count: int) -> dict[str, Any]:
     }
 
 
+# ----------------------------------------------------------------------------- stacks
+
+#: Sides (x, y) and height of a block put on another one, metres.
+TOP_SIDE_RANGE = (0.02, 0.06)
+TOP_HEIGHT_RANGE = (0.02, 0.06)
+
+
+def random_stack_scene(
+    rng: np.random.Generator, same_colour: bool = False, name: str | None = None
+) -> Scene:
+    """A random scene (``sim.generate``, 3-6 blocks) with blocks put on 1-2 of them, sometimes a
+    third block on top: random sizes, offsets and yaw inside the support's top face; each upper
+    block's colour differs from its support's (``same_colour``: equals it). Valid for
+    ``sim.scene``; the same ``rng`` seed gives the same scene."""
+    from sim.generate import random_scene
+
+    base = random_scene(rng, int(rng.integers(3, 7)))
+    blocks = list(base.blocks)
+    for support in base.blocks[: int(rng.integers(1, 3))]:
+        top = _block_on(rng, support, _next_id(blocks), same_colour)
+        if top is None:
+            continue
+        blocks.append(top)
+        if rng.random() < 0.3:
+            third = _block_on(rng, top, _next_id(blocks), same_colour)
+            blocks.extend([third] if third is not None else [])
+    data: dict[str, Any] = {"blocks": [b.to_dict() for b in blocks]}
+    if name is not None:
+        data["name"] = name
+    return parse_scene(data)
+
+
+def _next_id(blocks: list[Block]) -> str:
+    return chr(ord("a") + len(blocks))
+
+
+def _block_on(
+    rng: np.random.Generator, support: Block, block_id: str, same_colour: bool
+) -> Block | None:
+    """A random block whose footprint lies inside ``support``'s top (None after 200 tries)."""
+    c, s = math.cos(math.radians(support.yaw)), math.sin(math.radians(support.yaw))
+    to_world = np.array([[c, s], [-s, c]])
+    half = np.array(support.size[:2]) / 2
+    colours = [k for k in COLORS if (k == support.color) == same_colour]
+    for _ in range(200):
+        sx, sy = (round(float(rng.uniform(*TOP_SIDE_RANGE)), 3) for _ in range(2))
+        sz = round(float(rng.uniform(*TOP_HEIGHT_RANGE)), 3)
+        x, y = np.asarray(support.position) + rng.uniform(-half, half) @ to_world
+        yaw = round(float(rng.uniform(0.0, 180.0)), 1)
+        colour = colours[int(rng.integers(len(colours)))]
+        position = (round(float(x), 3), round(float(y), 3))
+        block = Block(block_id, (sx, sy, sz), position, yaw, colour, None, support.id)
+        local = (block.footprint() - np.asarray(support.position)) @ to_world.T
+        if np.all(np.abs(local) <= half):
+            return block
+    return None
+
+
+def _stack_scores(scenes: list[Scene]) -> dict[str, Any]:
+    """Extraction scores of scenes with stacks: every block, and the blocks in stacks."""
+    from sim.observe import observe_scene
+
+    blocks = missed = merged = extra = stacked = stacked_found = 0
+    ious: list[float] = []
+    stacked_ious: list[float] = []
+    for scene in scenes:
+        observation = observe_scene(scene)
+        in_stack = {b.id for b in scene.blocks if b.on} | {b.on for b in scene.blocks if b.on}
+        blocks += len(scene.blocks)
+        missed += len(observation.missed)
+        merged += len(observation.merged)
+        extra += len(observation.objects) - len(observation.matches)
+        ious += list(observation.iou.values())
+        stacked += len(in_stack)
+        stacked_found += len(in_stack & set(observation.matches))
+        stacked_ious += [observation.iou[b] for b in in_stack if b in observation.iou]
+    return {
+        "scenes": len(scenes),
+        "blocks": blocks,
+        "stacks": sum(1 for s in scenes for b in s.blocks if b.on),
+        "blocks_in_stacks": stacked,
+        "blocks_in_stacks_found": stacked_found,
+        "found": blocks - missed,
+        "missed": missed,
+        "merged_objects": merged,
+        "unmatched_objects": extra,
+        "median_iou": float(np.median(ious)),
+        "min_iou": float(np.min(ious)),
+        "stacked_median_iou": float(np.median(stacked_ious)),
+        "stacked_min_iou": float(np.min(stacked_ious)),
+    }
+
+
+def _stack_extraction_ms(scenes: list[Scene], repeats: int) -> dict[str, float]:
+    """Median extraction time (ms) of the scenes' head-camera frames, splitting on and off."""
+    from sim.camera import render
+    from sim.perception import DEFAULT_PARAMS, extract_objects
+    from sim.world import build_scene, physics_client
+
+    frames = []
+    for scene in scenes:
+        with physics_client() as client:
+            build_scene(client, scene)
+            frames.append(render(client))
+    off = dataclasses.replace(DEFAULT_PARAMS, split_stacks=False)
+    out = {}
+    for label, params in (("split_ms_median", DEFAULT_PARAMS), ("no_split_ms_median", off)):
+        times = [
+            t
+            for f in frames
+            for t in _timed(lambda f=f, p=params: extract_objects(f, p), repeats)[1]
+        ]
+        out[label] = 1000 * statistics.median(times)
+    return out
+
+
+def _stacks(quick: bool) -> dict[str, Any]:
+    from sim.crowd import relational_scenes
+
+    relational = list(relational_scenes().values())
+    count = 5 if quick else 40
+    different = [random_stack_scene(np.random.default_rng(s)) for s in range(count)]
+    same = [random_stack_scene(np.random.default_rng(s), same_colour=True) for s in range(count)]
+    return {
+        "relational": _stack_scores(relational),
+        "random_stacks": _stack_scores(different),
+        "random_same_colour_stacks": _stack_scores(same),
+        "cpu_time": _stack_extraction_ms(relational + different[:10], 3 if quick else 10),
+    }
+
+
+def _print_stack_scores(label: str, figures: dict[str, Any]) -> None:
+    print(
+        f"   {label}: {figures['scenes']} scenes, {figures['blocks']} blocks, "
+        f"{figures['stacks']} stacked blocks: found {figures['found']}, missed "
+        f"{figures['missed']}, merged objects {figures['merged_objects']}, unmatched objects "
+        f"{figures['unmatched_objects']}; blocks in stacks found "
+        f"{figures['blocks_in_stacks_found']} of {figures['blocks_in_stacks']}; "
+        f"IoU median {figures['median_iou']:.3f}, min "
+        f"{figures['min_iou']:.3f} (blocks in stacks: median {figures['stacked_median_iou']:.3f}, "
+        f"min {figures['stacked_min_iou']:.3f})"
+    )
+
+
 def _synthetic_model(folder: Path) -> Path:
     from backend.identification.model import IdentificationModel
     from backend.identification.synthetic import random_dataset
@@ -189,6 +340,16 @@ def run(quick: bool) -> dict[str, Any]:
         f"{generated['blocks']} blocks: missed {generated['missed']}, merged objects "
         f"{generated['merged_objects']}, unmatched objects {generated['unmatched_objects']}, "
         f"IoU median {generated['median_iou']:.3f}, min {generated['min_iou']:.3f}"
+    )
+    stacks = _stacks(quick)
+    figures["stacks"] = stacks
+    _print_stack_scores("relational scenes", stacks["relational"])
+    _print_stack_scores("random stacks (colours differ)", stacks["random_stacks"])
+    _print_stack_scores("random stacks (same colour)", stacks["random_same_colour_stacks"])
+    cpu = stacks["cpu_time"]
+    print(
+        f"   extraction CPU time, relational + 10 random stack scenes: median "
+        f"{cpu['split_ms_median']:.1f} ms splitting stacks, {cpu['no_split_ms_median']:.1f} ms not"
     )
     figures["identify"] = _identify_end_to_end(paths[0], quick)
     ident = figures["identify"]
