@@ -1,19 +1,27 @@
 """Group commit for selections: one writer thread stores queued submits in shared transactions.
 
 Each submit is still its own row, acknowledged only after the transaction holding it commits,
-and exactly-once still rests on UNIQUE(client_id): a batch that collides with a row another
-process stored meanwhile is rolled back and retried row by row.
+and exactly-once still rests on UNIQUE(client_id). A batch is one ``INSERT ... ON CONFLICT
+(client_id) DO NOTHING RETURNING`` (SQLite and PostgreSQL): the rows it returns are new, the
+client ids it skipped were stored before (by this process or another) and are looked up. Any
+other integrity error (a task that does not exist) rolls the batch back and it is retried row
+by row, so one bad submit fails alone. Results reach an event loop once per batch, not once
+per submit.
 """
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import queue
 import threading
+from collections import defaultdict
+from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass
+from typing import Any
 
-from sqlalchemy import func, insert, select
+from sqlalchemy import Connection, Engine, Executable, Table, func, insert, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
@@ -23,6 +31,7 @@ from annotation_db.session import writer_turn
 
 log = logging.getLogger(__name__)
 MAX_BATCH = 256
+_TABLE: Table = Selection.__table__  # type: ignore[assignment]
 
 
 @dataclass(frozen=True)
@@ -36,7 +45,19 @@ class Stored:
     player_done: int
 
 
-_Item = tuple[NewSelection, "Future[Stored]"]
+Outcome = Stored | BaseException
+
+
+@dataclass(frozen=True)
+class _LoopWaiter:
+    """An asyncio future waiting in ``loop`` for one submit."""
+
+    loop: asyncio.AbstractEventLoop
+    future: asyncio.Future[Stored]
+
+
+_Waiter = Future[Stored] | _LoopWaiter
+_Item = tuple[NewSelection, _Waiter]
 
 
 class SelectionWriter:
@@ -44,6 +65,11 @@ class SelectionWriter:
 
     def __init__(self, factory: sessionmaker[Session]) -> None:
         self._factory = factory
+        bind = factory.kw.get("bind")
+        if not isinstance(bind, Engine):
+            raise TypeError("the selection writer needs a session factory bound to an engine")
+        self._engine: Engine = bind
+        self._insert = _insert_skipping_stored(bind.dialect.name)
         self._queue: queue.Queue[_Item | None] = queue.Queue()
         self._thread = threading.Thread(target=self._run, name="selection-writer", daemon=True)
         self._thread.start()
@@ -53,6 +79,13 @@ class SelectionWriter:
         future: Future[Stored] = Future()
         self._queue.put((new, future))
         return future
+
+    async def store(self, new: NewSelection) -> Stored:
+        """Queue ``new`` and wait (without blocking the event loop) until it is committed."""
+        loop = asyncio.get_running_loop()
+        future: asyncio.Future[Stored] = loop.create_future()
+        self._queue.put((new, _LoopWaiter(loop, future)))
+        return await future
 
     def close(self) -> None:
         """Store what is queued, then stop the thread."""
@@ -75,88 +108,146 @@ class SelectionWriter:
                     stop = True
                     break
                 batch.append(item)
-            self._store(batch)
+            _deliver([waiter for _, waiter in batch], self._outcomes([new for new, _ in batch]))
             if stop:
                 return
 
-    def _store(self, batch: list[_Item]) -> None:
+    def _outcomes(self, batch: list[NewSelection]) -> list[Outcome]:
+        """One result (or the exception that stopped it) per submit of ``batch``."""
         try:
-            results = self._store_batch([new for new, _ in batch])
-        except IntegrityError:
-            results = None
+            return list(self._store_batch(batch))
+        except IntegrityError:  # not a repeat (those are skipped): settle row by row
+            return [self._store_one(new) for new in batch]
         except Exception as exc:  # database down, disk full: every submit of the batch fails
             log.exception("storing %d selections failed", len(batch))
-            for _, future in batch:
-                future.set_exception(exc)
-            return
-        if results is None:  # a collision with another process: settle row by row
-            for new, future in batch:
-                self._store_one(new, future)
-            return
-        for (_, future), stored in zip(batch, results, strict=True):
-            future.set_result(stored)
+            return [exc] * len(batch)
 
-    def _store_one(self, new: NewSelection, future: Future[Stored]) -> None:
+    def _store_one(self, new: NewSelection) -> Outcome:
         try:
             row, duplicate = append_selection(self._factory, new)
-            with self._factory() as session:
-                done = _done_counts(session, {row.player_id})[row.player_id]
-            future.set_result(Stored(row.id, duplicate, row.player_id, row.task_id, done))
+            with self._engine.connect() as connection:
+                done = _done_counts(connection, {row.player_id})[row.player_id]
+            return Stored(row.id, duplicate, row.player_id, row.task_id, done)
         except Exception as exc:
-            future.set_exception(exc)
+            return exc
 
     def _store_batch(self, batch: list[NewSelection]) -> list[Stored]:
-        with writer_turn(self._factory), self._factory() as session, session.begin():
-            owners = _existing_rows(session, {n.client_id for n in batch})
-            fresh: dict[str, NewSelection] = {}
-            for new in batch:
-                if new.client_id not in owners:
-                    fresh.setdefault(new.client_id, new)
-            if fresh:
-                rows = session.execute(
-                    insert(Selection).returning(Selection.id, Selection.client_id),
-                    [_values(n) for n in fresh.values()],
-                )
-                owners.update(
-                    {
-                        cid: (row_id, fresh[cid].player_id, fresh[cid].task_id)
-                        for row_id, cid in rows
-                    }
-                )
-            done = _done_counts(session, {player for _, player, _ in owners.values()})
-        return _settle(batch, fresh, owners, done)
+        fresh: dict[str, NewSelection] = {}
+        for new in batch:
+            fresh.setdefault(new.client_id, new)
+        with writer_turn(self._factory), self._engine.begin() as connection:
+            # In client-id order, so two writers inserting the same ids lock them alike
+            # (PostgreSQL) and cannot deadlock.
+            owners = self._insert(connection, sorted(fresh.values(), key=_client_id))
+            inserted = set(owners)
+            stored_before = set(fresh) - inserted
+            if stored_before:
+                owners.update(_existing_rows(connection, stored_before))
+            done = _done_counts(connection, {player for _, player, _ in owners.values()})
+        return _settle(batch, inserted, owners, done)
 
 
 _Row = tuple[int, str, int]  # selection id, player id, task id
+_Insert = Callable[[Connection, list[NewSelection]], dict[str, _Row]]
 
 
-def _existing_rows(session: Session, client_ids: set[str]) -> dict[str, _Row]:
-    rows = session.execute(
-        select(Selection.client_id, Selection.id, Selection.player_id, Selection.task_id).where(
-            Selection.client_id.in_(client_ids)
+def _insert_skipping_stored(dialect: str) -> _Insert:
+    """Insert rows, skipping client ids already stored; the inserted rows by client id."""
+    statement = _on_conflict_do_nothing(dialect)
+    if statement is None:  # no ON CONFLICT: look the ids up first (repeats are still refused)
+        return _insert_after_lookup
+
+    def insert_rows(connection: Connection, rows: list[NewSelection]) -> dict[str, _Row]:
+        result = connection.execute(statement, [_values(n) for n in rows])
+        return {cid: (row_id, player, task) for row_id, cid, player, task in result}
+
+    return insert_rows
+
+
+def _on_conflict_do_nothing(dialect: str) -> Executable | None:
+    """``INSERT ... ON CONFLICT (client_id) DO NOTHING RETURNING`` in ``dialect``, if it has it."""
+    returned = (_TABLE.c.id, _TABLE.c.client_id, _TABLE.c.player_id, _TABLE.c.task_id)
+    if dialect == "postgresql":
+        from sqlalchemy.dialects import postgresql
+
+        pg = postgresql.insert(_TABLE).on_conflict_do_nothing(index_elements=[_TABLE.c.client_id])
+        return pg.returning(*returned)
+    if dialect == "sqlite":
+        from sqlalchemy.dialects import sqlite
+
+        lite = sqlite.insert(_TABLE).on_conflict_do_nothing(index_elements=[_TABLE.c.client_id])
+        return lite.returning(*returned)
+    return None
+
+
+def _insert_after_lookup(connection: Connection, rows: list[NewSelection]) -> dict[str, _Row]:
+    stored = _existing_rows(connection, {n.client_id for n in rows})
+    fresh = [n for n in rows if n.client_id not in stored]
+    if not fresh:
+        return {}
+    statement = insert(_TABLE).returning(_TABLE.c.id, _TABLE.c.client_id)
+    result = connection.execute(statement, [_values(n) for n in fresh])
+    by_id = {n.client_id: n for n in fresh}
+    return {cid: (row_id, by_id[cid].player_id, by_id[cid].task_id) for row_id, cid in result}
+
+
+def _client_id(new: NewSelection) -> str:
+    return new.client_id
+
+
+def _existing_rows(connection: Connection, client_ids: set[str]) -> dict[str, _Row]:
+    rows = connection.execute(
+        select(_TABLE.c.client_id, _TABLE.c.id, _TABLE.c.player_id, _TABLE.c.task_id).where(
+            _TABLE.c.client_id.in_(client_ids)
         )
     )
     return {cid: (row_id, player, task) for cid, row_id, player, task in rows}
 
 
 def _settle(
-    batch: list[NewSelection],
-    fresh: dict[str, NewSelection],
-    owners: dict[str, _Row],
-    done: dict[str, int],
+    batch: list[NewSelection], inserted: set[str], owners: dict[str, _Row], done: dict[str, int]
 ) -> list[Stored]:
     """One result per submit: the first submit of a newly stored client id is new, others repeat."""
     results = []
     answered: set[str] = set()
     for new in batch:
         row_id, player, task = owners[new.client_id]
-        is_new = new.client_id in fresh and new.client_id not in answered
+        is_new = new.client_id in inserted and new.client_id not in answered
         answered.add(new.client_id)
         results.append(Stored(row_id, not is_new, player, task, done[player]))
     return results
 
 
-def _values(new: NewSelection) -> dict[str, object]:
+def _deliver(waiters: list[_Waiter], outcomes: list[Outcome]) -> None:
+    """Resolve each waiter; an event loop is woken once for all of its waiters."""
+    by_loop: dict[asyncio.AbstractEventLoop, list[tuple[asyncio.Future[Stored], Outcome]]]
+    by_loop = defaultdict(list)
+    for waiter, outcome in zip(waiters, outcomes, strict=True):
+        if isinstance(waiter, _LoopWaiter):
+            by_loop[waiter.loop].append((waiter.future, outcome))
+        elif waiter.set_running_or_notify_cancel():  # False: cancelled, nobody waits
+            _settle_future(waiter, outcome)
+    for loop, settled in by_loop.items():
+        try:
+            loop.call_soon_threadsafe(_resolve, settled)
+        except RuntimeError:  # the loop is closed: nobody waits any more
+            log.warning("an event loop closed with %d submits waiting", len(settled))
+
+
+def _resolve(settled: list[tuple[asyncio.Future[Stored], Outcome]]) -> None:
+    for future, outcome in settled:
+        if not future.done():  # done: the request was cancelled (the client went away)
+            _settle_future(future, outcome)
+
+
+def _settle_future(future: Future[Stored] | asyncio.Future[Stored], outcome: Outcome) -> None:
+    if isinstance(outcome, BaseException):
+        future.set_exception(outcome)
+    else:
+        future.set_result(outcome)
+
+
+def _values(new: NewSelection) -> dict[str, Any]:
     return {
         "player_id": new.player_id,
         "task_id": new.task_id,
@@ -170,11 +261,11 @@ def _values(new: NewSelection) -> dict[str, object]:
     }
 
 
-def _done_counts(session: Session, player_ids: set[str]) -> dict[str, int]:
-    rows = session.execute(
-        select(Selection.player_id, func.count(func.distinct(Selection.task_id)))
-        .where(Selection.player_id.in_(player_ids))
-        .group_by(Selection.player_id)
+def _done_counts(connection: Connection, player_ids: set[str]) -> dict[str, int]:
+    rows = connection.execute(
+        select(_TABLE.c.player_id, func.count(func.distinct(_TABLE.c.task_id)))
+        .where(_TABLE.c.player_id.in_(player_ids))
+        .group_by(_TABLE.c.player_id)
     )
     counts = {p: 0 for p in player_ids}
     counts.update({p: int(n) for p, n in rows})

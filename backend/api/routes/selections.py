@@ -2,17 +2,17 @@
 
 from __future__ import annotations
 
-import asyncio
-
 import numpy as np
-from fastapi import APIRouter, HTTPException, Request, status
-from fastapi.responses import JSONResponse
+from fastapi import APIRouter, HTTPException, Request, Response, status
+from fastapi.exceptions import RequestValidationError
 from starlette.concurrency import run_in_threadpool
 
 from annotation_db.queries import NewSelection
+from annotation_db.writer import Stored
 from backend.api import errors
-from backend.api.deps import PlayerIdDep
-from backend.api.routes.tasks import progress
+from backend.api.deps import MAX_TOKEN_LENGTH, get_player_id
+from backend.api.fast_json import encode, request_body, validated_body
+from backend.api.routes.tasks import progress_goal
 from backend.api.schemas import SelectionCreate, SelectionOut
 from backend.services.agreement import jaccard
 from backend.services.assignment import sync_new_tasks
@@ -22,27 +22,41 @@ from backend.services.catalog import TaskInfo
 router = APIRouter(prefix="/api", tags=["selections"])
 
 
-GuessCache = dict[tuple[str, int], dict[str, object]]
+GuessCache = dict[tuple[str, int], bytes]
 
 
-def _model_guess(services: Services, task: TaskInfo, cache: GuessCache) -> dict[str, object] | None:
-    """The serving model's guess for the task (the shape of ModelGuess), cached per version."""
+def _model_guess(services: Services, task: TaskInfo, cache: GuessCache) -> bytes:
+    """The serving model's guess for the task as JSON (a ModelGuess, or null), per version."""
     served = services.registry.current
     if served is None:
-        return None
+        return b"null"
     key = (served.version, task.id)
     guess = cache.get(key)
     if guess is None:
         env = services.catalog.environments[task.environment_id].environment
         p = served.model.predict_proba(env, task.symbols)
-        guess = {
-            "object_id": env.object_ids[int(np.argmax(p))],
-            "probabilities": {oid: float(v) for oid, v in zip(env.object_ids, p, strict=True)},
-        }
+        guess = encode(
+            {
+                "object_id": env.object_ids[int(np.argmax(p))],
+                "probabilities": dict(zip(env.object_ids, p.tolist(), strict=True)),
+            }
+        )
         if len(cache) > 100_000:  # old versions' guesses
             cache.clear()
         cache[key] = guess
     return guess
+
+
+def _answer(stored: Stored, guess: bytes, goal: int) -> bytes:
+    """The SelectionOut of a stored submit as JSON; the guess comes encoded (cached)."""
+    return b"".join(
+        (
+            b'{"selection_id":%d,"duplicate":%s,"model_guess":'
+            % (stored.selection_id, b"true" if stored.duplicate else b"false"),
+            guess,
+            b',"progress":{"done":%d,"goal":%d}}' % (stored.player_done, goal),
+        )
+    )
 
 
 def _check_objects(services: Services, task: TaskInfo, selected: list[str]) -> None:
@@ -66,6 +80,35 @@ def _task_stored_elsewhere(services: Services, task_id: int) -> TaskInfo | None:
     return services.catalog.tasks.get(task_id)
 
 
+#: X-Player-Token as FastAPI documents the header of ``deps.get_player_id``.
+PLAYER_TOKEN_HEADER = {
+    "name": "x-player-token",
+    "in": "header",
+    "required": False,
+    "schema": {
+        "anyOf": [{"type": "string", "maxLength": MAX_TOKEN_LENGTH}, {"type": "null"}],
+        "title": "X-Player-Token",
+    },
+}
+
+
+async def _player_id(request: Request) -> str:
+    """The player of X-Player-Token: ``deps.get_player_id`` without FastAPI's dependency solving."""
+    token = request.headers.get("x-player-token")
+    if token is not None and len(token) > MAX_TOKEN_LENGTH:
+        raise RequestValidationError(
+            [
+                {
+                    "type": "string_too_long",
+                    "loc": ("header", "x-player-token"),
+                    "msg": f"String should have at most {MAX_TOKEN_LENGTH} characters",
+                    "input": token,
+                }
+            ]
+        )
+    return await get_player_id(request, token)
+
+
 def _rate_limit(request: Request, player_id: str) -> None:
     wait = request.app.state.submit_limiter.retry_after(player_id)
     if wait:
@@ -81,15 +124,17 @@ def _rate_limit(request: Request, player_id: str) -> None:
     response_model=SelectionOut,
     status_code=status.HTTP_201_CREATED,
     responses={200: {"model": SelectionOut, "description": "a repeat of a stored client_id"}},
+    openapi_extra={**request_body(SelectionCreate), "parameters": [PLAYER_TOKEN_HEADER]},
 )
-async def submit_selection(
-    body: SelectionCreate, request: Request, player_id: PlayerIdDep
-) -> JSONResponse:
+async def submit_selection(request: Request) -> Response:
     """Append the player's answer; a repeated client_id returns the first one (200).
 
-    Validation and the model's guess run in memory; the row is stored by the group-commit
-    writer and acknowledged only once committed.
+    The body is a SelectionCreate, the player's token in X-Player-Token. Validation and the
+    model's guess run in memory; the row is stored by the group-commit writer and acknowledged
+    only once committed.
     """
+    player_id = await _player_id(request)
+    body = await validated_body(request, SelectionCreate)
     services: Services = request.app.state.services
     task = services.catalog.tasks.get(body.task_id)
     if task is None:  # perhaps a task another replica stored since this one read its catalogue
@@ -103,21 +148,18 @@ async def submit_selection(
     if task.is_gold and task.gold_answer and body.outcome == "selected":
         gold = jaccard(frozenset(selected), frozenset(task.gold_answer))
     new = NewSelection(player_id, task.id, body.outcome, selected, body.client_id, False, gold)
-    stored = await asyncio.wrap_future(services.writer.submit(new))
+    stored = await services.writer.store(new)
     if stored.duplicate and stored.player_id != player_id:
         raise HTTPException(status.HTTP_409_CONFLICT, errors.CLIENT_ID_CONFLICT)
     if stored.duplicate:
         task = services.catalog.tasks[stored.task_id]
     elif body.outcome != "skip":
         services.retrainer.selection_added()
-    done = progress(stored.player_done, len(services.catalog.tasks), services.settings.player_goal)
-    # Plain JSON on the hot path; the shape is SelectionOut, as documented.
-    return JSONResponse(
-        {
-            "selection_id": stored.selection_id,
-            "duplicate": stored.duplicate,
-            "model_guess": _model_guess(services, task, request.app.state.guess_cache),
-            "progress": {"done": done.done, "goal": done.goal},
-        },
+    settings = services.settings
+    goal = progress_goal(stored.player_done, len(services.catalog.tasks), settings.player_goal)
+    guess = _model_guess(services, task, request.app.state.guess_cache)
+    return Response(
+        _answer(stored, guess, goal),
         status_code=status.HTTP_200_OK if stored.duplicate else status.HTTP_201_CREATED,
+        media_type="application/json",
     )

@@ -15,10 +15,15 @@ from backend.services.assignment import next_task
 router = APIRouter(prefix="/api/tasks", tags=["tasks"])
 
 
-def progress(done: int, n_tasks: int, player_goal: int) -> Progress:
-    """Done and goal: the next multiple of ``player_goal`` reached, at most every task."""
+def progress_goal(done: int, n_tasks: int, player_goal: int) -> int:
+    """The goal shown beside ``done``: the next multiple of ``player_goal``, at most every task."""
     rounds = max(1, math.ceil(done / player_goal))
-    return Progress(done=done, goal=min(n_tasks, rounds * player_goal))
+    return min(n_tasks, rounds * player_goal)
+
+
+def progress(done: int, n_tasks: int, player_goal: int) -> Progress:
+    """Done and goal (:func:`progress_goal`)."""
+    return Progress(done=done, goal=progress_goal(done, n_tasks, player_goal))
 
 
 @router.get(

@@ -13,9 +13,11 @@ from sqlalchemy import func, select
 from annotation_db.models import Selection
 from annotation_db.training import selection_target
 from backend.api import errors
-from backend.api.schemas import SelectionOut
+from backend.api.schemas import SelectionCreate, SelectionOut
 from backend.identification.dataset import TARGET_FLOOR
+from backend.identification.model import IdentificationModel
 from backend.services.bootstrap import Services
+from backend.services.registry import ServedModel
 
 
 def count(services: Services) -> int:
@@ -165,3 +167,64 @@ def test_needs_a_player_token(client: TestClient) -> None:
         "/api/selections", json={"task_id": 1, "outcome": "skip", "client_id": str(uuid.uuid4())}
     )
     assert response.status_code == 401
+
+
+def test_an_overlong_player_token_is_422_and_a_bad_body_stores_nothing(
+    client: TestClient, player: dict[str, str], services: Services
+) -> None:
+    body = {"task_id": 1, "outcome": "skip", "client_id": str(uuid.uuid4())}
+    long_token = client.post("/api/selections", headers={"X-Player-Token": "t" * 201}, json=body)
+    assert long_token.status_code == 422
+    assert "x-player-token" in long_token.json()["detail"]
+    before = count(services)
+    for content in (b"", b"{not json", b'{"task_id": 1, "outcome": "skip"}'):
+        response = client.post(
+            "/api/selections",
+            headers={**player, "content-type": "application/json"},
+            content=content,
+        )
+        assert response.status_code == 422
+        assert response.json()["detail"].startswith("invalid request: ")
+    assert count(services) == before
+
+
+def test_the_answer_is_json_of_the_documented_shape_with_the_guess_of_each_version(
+    client: TestClient, player: dict[str, str], services: Services
+) -> None:
+    task = next_task(client, player)
+    first = post(client, player, task_id=task["task_id"], outcome="none")
+    assert first.headers["content-type"] == "application/json"
+    assert SelectionOut.model_validate_json(first.content).duplicate is False
+    served = services.registry.current
+    assert served is not None
+    env = services.catalog.environments[task["environment_id"]].environment
+    symbols = services.catalog.tasks[task["task_id"]].symbols
+    expected = served.model.predict_proba(env, symbols)
+    guess = first.json()["model_guess"]["probabilities"]
+    np.testing.assert_allclose([guess[o] for o in env.object_ids], expected)
+    # A new version answers with its own guess, not the one cached for the old.
+    flipped = ServedModel("other", IdentificationModel(l2=1e6).fit(_seed_dataset(services)))
+    services.registry.swap(flipped)
+    again = post(client, player, task_id=task["task_id"], outcome="none").json()
+    guess = again["model_guess"]["probabilities"]
+    np.testing.assert_allclose(
+        [guess[o] for o in env.object_ids], flipped.model.predict_proba(env, symbols)
+    )
+    assert not np.allclose([guess[o] for o in env.object_ids], expected)
+
+
+def _seed_dataset(services: Services) -> Any:
+    from annotation_db.training import training_snapshot
+
+    with services.factory() as session:
+        return training_snapshot(session, include_synthetic=True).dataset
+
+
+def test_openapi_documents_the_submit_body_and_the_player_token(client: TestClient) -> None:
+    operation = client.get("/openapi.json").json()["paths"]["/api/selections"]["post"]
+    schema = operation["requestBody"]["content"]["application/json"]["schema"]
+    assert operation["requestBody"]["required"] is True
+    assert schema["title"] == "SelectionCreate"
+    assert set(schema["properties"]) == set(SelectionCreate.model_fields)
+    assert [p["name"] for p in operation["parameters"]] == ["x-player-token"]
+    assert set(operation["responses"]) >= {"200", "201"}
