@@ -30,7 +30,18 @@ def main() -> None:
     async def trivial(body: dict[str, object]) -> dict[str, bool]:
         return {"ok": True}
 
-    uvicorn.run(app, host="127.0.0.1", port=port, log_level="warning")
+    # As `deixis serve` runs it (uvicorn picks uvloop and httptools when installed), named here
+    # so the benchmark fails rather than silently measuring the pure-Python loop or parser;
+    # no access log, which would be a line per request.
+    uvicorn.run(
+        app,
+        host="127.0.0.1",
+        port=port,
+        loop="uvloop",
+        http="httptools",
+        log_level="warning",
+        access_log=False,
+    )
 
 
 if __name__ == "__main__":

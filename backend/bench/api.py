@@ -142,6 +142,11 @@ def _wrk(url: str, script: str, seconds: int) -> dict[str, float]:
     return {k: float(v) for k, v in figures.items()}
 
 
+def _load() -> str:
+    """The machine's 1-minute load average (the figures depend on what else runs)."""
+    return f"{os.getloadavg()[0]:.1f}"
+
+
 def _print(name: str, f: dict[str, float]) -> None:
     print(
         f"   {name:<28} {f['RPS']:8.0f} req/s   p50 {f['P50'] / 1000:6.2f} ms"
@@ -177,7 +182,10 @@ def _identify_vs_trivial(base: str, seconds: int, label: str) -> dict[str, Any]:
     ratio = identify["RPS"] / trivial["RPS"]
     _print("trivial async POST (best of 2)", trivial)
     _print(f"POST /identify {env_id}, {label}", identify)
-    print(f"   identify / trivial throughput: {ratio:.2f} (target >= 0.70; p99 target < 15 ms)")
+    print(
+        f"   identify / trivial throughput: {ratio:.2f} (target >= 0.70; p99 target < 15 ms)"
+        f"; load average {_load()}"
+    )
     return {"trivial": trivial, "identify": identify, "identify_to_trivial": ratio}
 
 
@@ -199,6 +207,7 @@ def _submits(base: str, data_dir: Path, seconds: int) -> dict[str, Any]:
     print(
         f"   acknowledged {int(submit['CREATED'])}, stored {rows} (distinct client ids "
         f"{distinct}): lost {lost}, duplicated {rows - distinct} (target >= 1000/s)"
+        f"; load average {_load()}"
     )
     return {"submit": submit, "stored": rows, "lost": lost, "duplicated": rows - distinct}
 
@@ -287,7 +296,8 @@ def run(quick: bool) -> dict[str, Any]:
     seconds = 3 if quick else 10
     data_dir = Path(tempfile.mkdtemp(prefix="deixis-bench-api-"))
     seed = "fixture" if quick else "auto"
-    results: dict[str, Any] = {}
+    results: dict[str, Any] = {"load_average_at_start": os.getloadavg()[0]}
+    print(f"   load average at the start: {_load()} (on {os.cpu_count()} cores)")
     try:
         results["in_process"] = _in_process(data_dir / "in-process", 300 if quick else 2000)
         for label, cache_size in (("computed every time", 0), ("answer cache on", 4096)):
