@@ -107,7 +107,7 @@ class ObjectShape:
 
 def thinnest_direction(points: np.ndarray, steps: int = ANGLE_STEPS) -> tuple[np.ndarray, float]:
     """argmin over horizontal unit d of max(P d) - min(P d): returns (d as (3,), thickness)."""
-    xy = _horizontal(points)
+    xy = _hull_vertices(_horizontal(points))
     angles = np.arange(steps) * (math.pi / steps)
     directions = np.stack([np.cos(angles), np.sin(angles)], axis=1)  # (steps, 2)
     projected = xy @ directions.T  # (n, steps)
@@ -115,6 +115,17 @@ def thinnest_direction(points: np.ndarray, steps: int = ANGLE_STEPS) -> tuple[np
     best = int(np.argmin(thickness))
     d = directions[best]
     return np.array([d[0], d[1], 0.0]), float(thickness[best])
+
+
+def _hull_vertices(xy: np.ndarray) -> np.ndarray:
+    """The corners of the points' 2D convex hull: every projection's max and min lie at one, so
+    the thickness over them is exact, and there are tens of them instead of hundreds of points."""
+    if len(xy) < 4:
+        return xy
+    import cv2
+
+    index = cv2.convexHull(xy.astype(np.float32), returnPoints=False)
+    return xy[np.asarray(index).ravel()]
 
 
 def _horizontal(points: np.ndarray) -> np.ndarray:

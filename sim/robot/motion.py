@@ -306,8 +306,9 @@ class ArmWorld:
     """The rai planning world of one arm (PR2, table, target, obstacles).
 
     The waypoint checks of all of an arm's candidates share one (KOMO copies it and leaves it
-    as it was). Each path solve gets its own: the collision sweep moves the arm, and a world
-    moved that way carries rai's collision state into the next solve and changes its result.
+    as it was). Each path solve builds its own: the collision sweep moves the arm, and a world
+    moved that way carries rai's collision state into the next solve and changes its result
+    (a copy made with ``addConfigurationCopy`` is no way out: its collision queries fail).
     """
 
     def __init__(
@@ -318,6 +319,7 @@ class ArmWorld:
         configuration: dict[str, float] | None = None,
     ) -> None:
         self.side = side
+        self.configuration = configuration
         self.config = build_world(side, target, obstacles, configuration)
         self.joint_names = list(self.config.getJointNames())
         self.start = np.asarray(self.config.getJointState(), dtype=np.float64)
@@ -388,7 +390,7 @@ def plan_grasp(
     target = object_shape(target_points)
     others = [object_shape(o) for o in obstacles if len(o) >= 3]
     attempts: list[Attempt] = []
-    deferred: list[tuple[Waypoints, str, GraspCandidate]] = []
+    deferred: list[tuple[Waypoints, ArmWorld, GraspCandidate]] = []
     for side in sides or arms_by_reach(target.mean):
         try:
             candidates = grasp_candidates(target_points, shoulder(side))
@@ -404,14 +406,14 @@ def plan_grasp(
                 )
             )  # fmt: skip
             if not waypoints.passes():
-                deferred.append((waypoints, side, grasp))
+                deferred.append((waypoints, world, grasp))
                 continue
-            plan = _path_plan(side, grasp, target, others, attempts, configuration)
+            plan = _path_plan(world, grasp, target, others, attempts)
             if plan is not None:
                 return plan
     deferred.sort(key=lambda item: item[0].eq + item[0].ineq)
-    for _, side, grasp in deferred:
-        plan = _path_plan(side, grasp, target, others, attempts, configuration)
+    for _, world, grasp in deferred:
+        plan = _path_plan(world, grasp, target, others, attempts)
         if plan is not None:
             return plan
     tried = ", ".join(
@@ -424,15 +426,15 @@ def plan_grasp(
 
 
 def _path_plan(
-    side: str,
+    world: ArmWorld,
     grasp: GraspCandidate,
     target: ObjectShape,
     others: Sequence[ObjectShape],
     attempts: list[Attempt],
-    configuration: dict[str, float] | None,
 ) -> GraspPlan | None:
     """Solve one candidate's path (with finer slices once if it collides only between them);
     record the attempt; the plan if it is acceptable."""
+    side, configuration = world.side, world.configuration
     solution = solve_candidate(side, grasp, target, others, configuration)
     if solution.eq <= MAX_EQ and solution.ineq <= MAX_INEQ and not solution.swept_clear:
         # feasible at the slices but not between them: finer slices, once
