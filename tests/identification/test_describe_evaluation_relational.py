@@ -6,12 +6,15 @@ SYNTHETIC: the identifications come from the simulated crowd (``sim.crowd``), no
 
 from __future__ import annotations
 
+import json
 import zlib
 
 import numpy as np
 import pytest
 
+from backend.cli import main
 from backend.identification.dataset import Dataset
+from backend.identification.describe import DEFAULT_RELATION_COST
 from backend.identification.describe_evaluation import (
     LISTENER_SEED,
     evaluate_descriptions,
@@ -122,3 +125,18 @@ def test_the_table_reports_category_6_and_the_groups(dataset, scenes) -> None:
     assert "6" in result["listeners"]["environment"]["by_category"]
     text = format_describe_table(result)
     assert "γ6" in text and "relational (6): exact vs incremental" in text
+
+
+def test_the_command_gives_the_relational_scenes_to_the_simulated_listener(
+    dataset, tmp_path, capsys
+) -> None:
+    path = tmp_path / "dataset.json"
+    dataset.save(path)
+    capsys.readouterr()
+    args = ["evaluate", "--data", str(path), "--describe", "--json", "--protocol", "environment"]
+    assert main(args) == 0
+    out = json.loads(capsys.readouterr().out)
+    records = out["generation"]["environment"]["records"]
+    relational = [r for r in records if r["environment"] in RELATIONAL]
+    assert relational and all(r["simulated_accuracy"] is not None for r in relational)
+    assert out["relation_cost"] == DEFAULT_RELATION_COST
