@@ -293,6 +293,16 @@ def active_model_version(session: Session) -> ModelVersion | None:
     )
 
 
+def active_version_name(session: Session) -> str | None:
+    """The name of :func:`active_model_version`, read without its parameters (cheap to poll)."""
+    return session.scalar(
+        select(ModelVersion.version)
+        .where(ModelVersion.active.is_(True))
+        .order_by(ModelVersion.id.desc())
+        .limit(1)
+    )
+
+
 def all_model_versions(session: Session) -> Sequence[ModelVersion]:
     """Every model version, newest first."""
     return session.scalars(select(ModelVersion).order_by(ModelVersion.id.desc())).all()

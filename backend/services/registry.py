@@ -16,7 +16,7 @@ from typing import Any
 from sqlalchemy.orm import Session, sessionmaker
 
 from annotation_db.models import ModelVersion
-from annotation_db.queries import active_model_version, all_model_versions
+from annotation_db.queries import active_model_version, active_version_name, all_model_versions
 from backend.identification.model import IdentificationModel, ModelFileError
 
 log = logging.getLogger(__name__)
@@ -85,6 +85,10 @@ class ModelRegistry:
         none yet (start-up), the newest intact version serves and ``say`` tells which.
         """
         with factory() as session:
+            # The name first: polling must not read and parse every version's parameters.
+            name = active_version_name(session)
+            if name is None or name == self.version or name in self._refused:
+                return False
             row = active_model_version(session)
             if row is None or row.version == self.version or row.version in self._refused:
                 return False

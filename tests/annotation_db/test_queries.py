@@ -11,13 +11,17 @@ from sqlalchemy import func, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
-from annotation_db.models import Selection
+from annotation_db.models import ModelVersion, Selection
 from annotation_db.queries import (
     NewSelection,
+    activate_model_version,
+    active_model_version,
+    active_version_name,
     append_selection,
     current_selections,
     player_by_token,
 )
+from annotation_db.session import transaction
 from annotation_db.training import selection_target, training_snapshot
 from backend.identification.dataset import TARGET_FLOOR
 
@@ -98,3 +102,34 @@ def test_snapshot_hash_changes_with_the_data(factory: sessionmaker[Session], one
     with factory() as session:
         after = training_snapshot(session, include_synthetic=True).sha256
     assert before != after
+
+
+def test_the_active_version_name_is_read_without_its_parameters(
+    factory: sessionmaker[Session],
+) -> None:
+    with transaction(factory) as session:
+        assert active_version_name(session) is None
+        for name in ("v1", "v2", "v3"):
+            session.add(_version(name, active=name != "v3"))  # after a crash two claim it
+    with factory() as session:
+        assert active_version_name(session) == "v2"  # the newest active one
+        row = active_model_version(session)
+        assert row is not None and row.version == "v2"
+        v1 = session.scalar(select(ModelVersion.id).where(ModelVersion.version == "v1"))
+        assert v1 is not None
+        activate_model_version(session, v1)
+        session.commit()
+        assert active_version_name(session) == "v1"
+
+
+def _version(name: str, active: bool) -> ModelVersion:
+    return ModelVersion(
+        version=name,
+        parameters={"format": "test"},
+        training_hash="0" * 64,
+        training_selection_ids=[],
+        n_identifications=0,
+        include_synthetic=True,
+        metrics={},
+        active=active,
+    )
