@@ -30,6 +30,7 @@ from backend.identification.environment import Environment
 from backend.identification.lexicon import DescriptionError, Lexicon, load_lexicon
 from backend.identification.model import IdentificationModel
 from sim import world
+from sim.robot.pipeline import model_words
 from sim.scene import Scene, load_scene, paper_scene_paths
 from sim.viewer_draw import (
     grasp_arrows,
@@ -44,8 +45,8 @@ PHYSICS_DT = 1.0 / 240.0
 POSE_EPSILON = 1e-5
 PLATE_MARGIN = 0.025
 PLATE_HEIGHT = 0.002
-#: The paper-environment dropdown's first entry (nothing chosen; the scene came from elsewhere).
-CHOOSE_PAPER_SCENE = "(choose)"
+#: The scene dropdown's first entry (nothing chosen; the scene came from elsewhere).
+CHOOSE_SCENE = "(choose)"
 NO_BLOCK_CLICKED = "Click a block to see it here."
 #: Colour of the grasp arrows and the planned gripper path (no block or plate has it).
 PLAN_RGB = (0, 200, 255)
@@ -165,6 +166,7 @@ class DemoViewer:
         self._physics_on.set()
         if start_threads:
             self._start_threads()
+        self._worker.submit(self.look)  # the robot looks at the table before anyone types
 
     # ------------------------------------------------------------------------------ scene nodes
 
@@ -317,20 +319,21 @@ class DemoViewer:
 
     def _build_scene_gui(self) -> None:
         gui = self.server.gui
-        names = [path.stem for path in paper_scene_paths()]
-        self.paper_dropdown = gui.add_dropdown(
-            "Paper env.", [CHOOSE_PAPER_SCENE, *names], disabled=not names,
-            hint="load one of the paper's environments e1_1 ... e5_2",
+        names = list(named_scene_paths())
+        self.scene_dropdown = gui.add_dropdown(
+            "Environment", [CHOOSE_SCENE, *names], disabled=not names,
+            hint="the paper's environments e1_1 ... e5_2, and r1 ... r6 for relational "
+            "descriptions (rows of alike blocks, stacks)",
         )
         self.random_button = gui.add_button("New random scene")
         self.reset_button = gui.add_button("Reset", hint="put the blocks and the robot back")
         self.scene_name = gui.add_markdown(self._scene_caption())
 
-        @self.paper_dropdown.on_update
+        @self.scene_dropdown.on_update
         def _(_: Any) -> None:
-            name = self.paper_dropdown.value
-            if name != CHOOSE_PAPER_SCENE:
-                self.request_scene(lambda: _paper_scene(name))
+            name = self.scene_dropdown.value
+            if name != CHOOSE_SCENE:
+                self.request_scene(lambda: named_scene(name))
 
         @self.random_button.on_click
         def _(_: Any) -> None:
@@ -363,9 +366,16 @@ class DemoViewer:
     # ------------------------------------------------------------------------------ actions
 
     def submit(self, text: str) -> bool:
-        """Parse a description and start a run on the worker; False (with a message) if refused."""
+        """Parse a description and start a run on the worker; False (with a message) if refused.
+
+        The words must be in the lexicon and readable by the current model (a model trained on
+        plain descriptions only has no relations: ``red left_of blue`` is refused, saying so).
+        """
         try:
             symbols = self.lexicon.parse(text)
+            model = self.model_source()
+            if model is not None:
+                symbols = model_words(model, self.lexicon, text)
         except DescriptionError as exc:
             self._show_error(str(exc))
             return False
@@ -377,7 +387,7 @@ class DemoViewer:
         self._submitted = time.perf_counter()
         self.last_run = {}
         self._set_status(f"identifying **{' '.join(symbols)}**")
-        self._submit_job(lambda: self._run_description(symbols))
+        self._submit_job(lambda: self._run_description(symbols, model))
         return True
 
     def request_scene(self, make_scene: Callable[[], Scene]) -> bool:
@@ -412,7 +422,19 @@ class DemoViewer:
         """Grey out the buttons while a run or a scene change is in progress (in every browser)."""
         for control in (self.go_button, self.random_button, self.reset_button):
             control.disabled = not enabled
-        self.paper_dropdown.disabled = not enabled or not paper_scene_paths()
+        self.scene_dropdown.disabled = not enabled or not named_scene_paths()
+
+    def look(self) -> None:
+        """Let the robot's head camera observe the table now, so that the next description
+        starts from that frame (if nothing moves in between) instead of rendering one."""
+        session = self.world.session
+        if session is None:
+            return
+        try:
+            with self.world.lock:
+                session.look()
+        except Exception:  # the next run then observes the table itself
+            traceback.print_exc()
 
     def _load_scene(self, scene: Scene) -> None:
         """Build a new pybullet world for ``scene`` and swap it in with fresh nodes."""
@@ -428,17 +450,19 @@ class DemoViewer:
             self._sent_joints = None
         old.close()
         self.render_frame()
+        self.look()
         self.scene_name.content = self._scene_caption()
         self.block_info.content = NO_BLOCK_CLICKED
-        if self.paper_dropdown.value != scene.name:  # e.g. a random scene after a paper one
+        if self.scene_dropdown.value != scene.name:  # e.g. a random scene after a paper one
             # (the callback ignores this entry; viser's stubs type .value read-only, it is not)
-            self.paper_dropdown.value = CHOOSE_PAPER_SCENE  # type: ignore[misc]
+            self.scene_dropdown.value = CHOOSE_SCENE  # type: ignore[misc]
         self._set_status("idle")
 
-    def _run_description(self, symbols: tuple[str, ...]) -> None:
+    def _run_description(
+        self, symbols: tuple[str, ...], model: IdentificationModel | None
+    ) -> None:
         """Perception, identification, grasp and motion for ``symbols`` (worker thread)."""
         self.clear_overlay()
-        model = self.model_source()
         if model is None:
             self._set_status("no identification model yet: train one, or start with --model FILE")
             return
@@ -523,8 +547,9 @@ class DemoViewer:
         return {o: float(v) for o, v in zip(environment.object_ids, values, strict=True)}
 
     def describe_block(self, block_id: str) -> str | None:
-        """Markdown with the model's best descriptions of a block (None without a model)."""
-        from backend.identification.describe import describe
+        """Markdown with the model's best descriptions of a block (None without a model); with a
+        relational model, also its best relational ones (``red left_of blue``)."""
+        from backend.identification.describe import describe, relational_describe
 
         model = self.model_source()
         if model is None:
@@ -533,12 +558,13 @@ class DemoViewer:
         if environment is None or block_id not in environment.object_ids:
             return f"Block **{block_id}**: the head camera does not see it, so no description"
         found = describe(model, environment, block_id, top_k=3)
-        lines = [f"Block **{block_id}**, described by the model:"]
-        lines += [
-            f"- *{' '.join(d.symbols)}*: P = {d.probability:.2f}"
-            + ("" if d.singles_out else " (does not single it out)")
-            for d in found
-        ]
+        lines = [f"Block **{block_id}**, described by the model:", *map(_description_line, found)]
+        if model.lexicon_.relations:
+            shown = {d.symbols for d in found}
+            relational = relational_describe(model, environment, block_id, top_k=3)
+            extra = [d for d in relational if d.symbols not in shown][:2]
+            if extra:
+                lines += ["", "With a relation:", *map(_description_line, extra)]
         return "\n".join(lines)
 
     def _observed_environment(self) -> Environment | None:
@@ -693,6 +719,12 @@ def _outcome(result: Any) -> str:
     return f"identified **{result.identified}**, but the grasp failed ({held}); press Reset"
 
 
+def _description_line(found: Any) -> str:
+    """One generated description as a markdown list item: words, P(target), singles it out."""
+    note = "" if found.singles_out else " (does not single it out)"
+    return f"- *{' '.join(found.symbols)}*: P = {found.probability:.2f}{note}"
+
+
 def _probability_table(ids: list[str], values: np.ndarray) -> str:
     order = np.argsort(-values)
     rows = "\n".join(f"| {ids[i]} | {values[i]:.3f} |" for i in order)
@@ -708,20 +740,35 @@ def _lexicon_groups(lexicon: Lexicon) -> dict[str, list[str]]:
 
 def _lexicon_markdown(lexicon: Lexicon) -> str:
     groups = _lexicon_groups(lexicon)
-    return "\n".join(f"- *{group}*: {', '.join(symbols)}" for group, symbols in groups.items())
+    lines = [f"- *{group}*: {', '.join(symbols)}" for group, symbols in groups.items()]
+    if lexicon.relations:
+        lines.append(f"- *relations*: {', '.join(lexicon.relations)}")
+    return "\n".join(lines)
 
 
 def _lexicon_line(lexicon: Lexicon) -> str:
-    """The words a description may use, one feature group after the other, e.g. under the box."""
+    """The words a description may use, one feature group after the other, e.g. under the box;
+    then the relation words, which go between the block's words and a landmark's."""
     groups = _lexicon_groups(lexicon).values()
-    return "Words: " + " · ".join(" ".join(symbols) for symbols in groups)
+    line = "Words: " + " · ".join(" ".join(symbols) for symbols in groups)
+    if lexicon.relations:
+        line += "  \nRelations: " + " ".join(lexicon.relations) + " (e.g. *red left_of blue*)"
+    return line
 
 
-def _paper_scene(name: str) -> Scene:
-    for path in paper_scene_paths():
-        if path.stem == name:
-            return load_scene(path)
-    raise ValueError(f"no paper environment named {name!r}")
+def named_scene_paths() -> dict[str, Path]:
+    """The scenes the dropdown offers by name: the 22 paper environments, then r1 ... r6."""
+    from sim.descriptions import relational_scene_paths
+
+    return {path.stem: path for path in [*paper_scene_paths(), *relational_scene_paths()]}
+
+
+def named_scene(name: str) -> Scene:
+    """A paper (``e1_1``) or relational (``r1``) scene by name."""
+    path = named_scene_paths().get(name)
+    if path is None:
+        raise ValueError(f"no scene named {name!r}; choose one of {', '.join(named_scene_paths())}")
+    return load_scene(path)
 
 
 def _changed(sent: np.ndarray | None, current: np.ndarray) -> bool:

@@ -25,7 +25,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``deixis demo``."""
     parser.add_argument("--headless", action="store_true", help="run without the 3D viewer")
     parser.add_argument("--scene", metavar="FILE", help="scene JSON file (see the scene format)")
-    parser.add_argument("--description", metavar="TEXT", help='e.g. "tall red"')
+    parser.add_argument(
+        "--description", metavar="TEXT", help='e.g. "tall red" or "yellow on green"'
+    )
     parser.add_argument("--json", dest="as_json", action="store_true", help="print JSON")
     parser.add_argument(
         "--model", metavar="MODEL.json", help="model file (default: the store's active model)"
@@ -38,8 +40,8 @@ def run(args: argparse.Namespace) -> int:
     if not args.headless:
         raise CommandError("only --headless is available here; the live view is `make run`")
     scene = _load_scene(args.scene)
-    model, lexicon = _load_model(args.model)
-    symbols = _parse_description(args.description, lexicon)
+    model, _ = _load_model(args.model)
+    symbols = _parse_description(args.description, model)
     from sim.robot.pipeline import run_headless
 
     with _stdout_to_stderr() as out:
@@ -80,14 +82,16 @@ def _load_model(path: str | None) -> tuple[Any, Any]:
     return model, model.lexicon_
 
 
-def _parse_description(text: str | None, lexicon: Any) -> tuple[str, ...]:
-    from backend.identification.lexicon import DescriptionError, UnknownSymbolError
+def _parse_description(text: str | None, model: Any) -> tuple[str, ...]:
+    """The description's words as the model reads them (a relation it never learned says so)."""
+    from backend.identification.lexicon import DescriptionError, load_lexicon
+    from sim.robot.pipeline import model_words
 
     if not text or not text.strip():
         raise CommandError('--description TEXT is required, e.g. --description "tall red"')
     try:
-        return tuple(lexicon.parse(text))
-    except (UnknownSymbolError, DescriptionError) as exc:
+        return model_words(model, load_lexicon(), text)
+    except DescriptionError as exc:
         raise CommandError(str(exc)) from None
 
 

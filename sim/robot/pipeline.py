@@ -256,6 +256,27 @@ def _call(hook: Callable[[Any], None] | None, value: Any) -> None:
         hook(value)
 
 
+def model_words(model: Any, lexicon: Any, text: str) -> tuple[str, ...]:
+    """The description's words as ``model`` reads them; DescriptionError if it cannot
+    (``lexicon``: the full lexicon, relations included).
+
+    A relation word the full lexicon knows but the model has no parameters for gets its own
+    message (the model was trained without relational descriptions), not "unknown symbol".
+    """
+    from backend.identification.lexicon import DescriptionError, UnknownSymbolError
+
+    try:
+        return tuple(model.lexicon_.parse(text))
+    except UnknownSymbolError as exc:
+        if exc.word not in lexicon.relations:
+            raise
+        raise DescriptionError(
+            f"the current model has not learned the relation '{exc.word}': it was trained on "
+            "plain descriptions only. Describe the block with plain words (e.g. 'tall red'), "
+            "or use a model trained with relational identifications"
+        ) from None
+
+
 def run_headless(
     scene: Scene,
     description: str,

@@ -165,3 +165,14 @@ def test_a_look_before_the_description_is_reused_only_while_nothing_moves():
         assert not reused and observation is not looked
         moved = observation.objects[observation.object_ids.index(red)].points.mean(axis=0)
         assert np.linalg.norm(moved[:2] - [0.0, -0.05]) < 0.02  # the new frame sees it moved
+
+
+def test_a_relation_the_model_never_learned_is_refused_with_the_reason(model_file, capsys):
+    """The synthetic model was fitted on plain descriptions only."""
+    from sim.descriptions import relational_scene_paths
+
+    scene = str(next(p for p in relational_scene_paths() if p.stem == "r1"))
+    argv = ["demo", "--headless", "--scene", scene, "--description", "red left_of blue"]
+    assert main([*argv, "--model", str(model_file)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "has not learned the relation 'left_of'" in err and len(err.splitlines()) == 1

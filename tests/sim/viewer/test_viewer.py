@@ -96,8 +96,10 @@ def test_the_robot_is_drawn_with_its_pybullet_joint_angles(robot_viewer: DemoVie
 
 
 def test_the_lexicon_is_shown_under_the_description_box(viewer: DemoViewer) -> None:
-    shown = viewer.lexicon_hint.content.removeprefix("Words: ").replace("·", " ").split()
+    words, relations = viewer.lexicon_hint.content.split("  \n")
+    shown = words.removeprefix("Words: ").replace("·", " ").split()
     assert sorted(shown) == sorted(viewer.lexicon.symbols)
+    assert relations.split(" (e.g.")[0].split()[1:] == list(viewer.lexicon.relations)
 
 
 def test_unknown_word_sets_an_error_and_starts_nothing(viewer: DemoViewer) -> None:
@@ -159,17 +161,17 @@ def test_a_new_scene_replaces_the_nodes_and_the_world(viewer: DemoViewer) -> Non
     assert sorted(viewer.block_nodes) == sorted(new_scene.block_ids)
     assert viewer.world.client != old_client and viewer.world.scene is new_scene
     assert "4 blocks" in viewer.scene_name.content
-    assert viewer.paper_dropdown.value == "(choose)"
+    assert viewer.scene_dropdown.value == "(choose)"
 
 
 def test_choosing_a_paper_environment_loads_it(viewer: DemoViewer) -> None:
     from sim.scene import paper_scene_paths
 
     name = paper_scene_paths()[3].stem
-    viewer.paper_dropdown.value = name  # as a browser would; the callback loads it
+    viewer.scene_dropdown.value = name  # as a browser would; the callback loads it
     assert _wait_until(lambda: viewer.world.scene.name == name and not viewer.busy)
     assert sorted(viewer.block_nodes) == sorted(viewer.world.scene.block_ids)
-    assert viewer.paper_dropdown.value == name
+    assert viewer.scene_dropdown.value == name
 
 
 def _wait_until(condition: Callable[[], bool], timeout: float = 60.0) -> bool:
@@ -245,6 +247,77 @@ def test_clicking_a_block_shows_the_models_descriptions_of_it(
         env = observe_scene(SCENE).environment
         probabilities = synthetic_model.predict_proba(env, best)
         assert env.object_ids[int(np.argmax(probabilities))] == "b"
+    finally:
+        view.close()
+        server.scene.reset()
+        server.gui.reset()
+
+
+def _relational(name: str) -> Scene:
+    from sim.viewer import named_scene
+
+    return named_scene(name)
+
+
+def test_the_scene_dropdown_offers_the_relational_scenes(viewer: DemoViewer) -> None:
+    options = list(viewer.scene_dropdown.options)
+    assert options[0] == "(choose)" and options[1] == "e1_1"
+    assert options[-6:] == ["r1", "r2", "r3", "r4", "r5", "r6"]
+    viewer.scene_dropdown.value = "r2"
+    assert _wait_until(lambda: viewer.world.scene.name == "r2" and not viewer.busy)
+    assert sorted(viewer.block_nodes) == ["a", "b", "c", "d", "e", "f"]
+    stacked = viewer.block_nodes["b"].position[2]  # b stands on a: its centre is 5 + 2 cm up
+    assert stacked == pytest.approx(0.07, abs=0.005)
+    with pytest.raises(ValueError, match="no scene named 'r9'"):
+        _relational("r9")
+
+
+def test_a_plain_model_refuses_a_relation_and_says_why(
+    viewer: DemoViewer, synthetic_model: IdentificationModel
+) -> None:
+    viewer.model_source = lambda: synthetic_model
+    assert viewer.submit("red left_of blue") is False
+    message = viewer.error_message or ""
+    assert "has not learned the relation 'left_of'" in message and "plain words" in message
+    assert viewer.runs_started == 0 and not viewer.busy
+
+
+def test_a_relational_description_identifies_the_block_it_means(
+    server: viser.ViserServer, relational_model: IdentificationModel
+) -> None:
+    view = DemoViewer(server, _relational("r1"), model=relational_model, with_robot=False,
+                      start_threads=False)  # fmt: skip
+    try:
+        assert view.submit("red left_of blue") is True
+        assert view.wait_idle(timeout=60)
+        assert "identified **b**" in view.status.content, view.status.content
+    finally:
+        view.close()
+        server.scene.reset()
+        server.gui.reset()
+
+
+def test_a_clicked_block_shows_relational_descriptions_of_it(
+    server: viser.ViserServer, relational_model: IdentificationModel
+) -> None:
+    """r1's middle red blocks: the model names them with a relation to the blue block."""
+    from backend.identification.describe import relational_describe
+
+    scene = _relational("r1")
+    view = DemoViewer(server, scene, model=relational_model, with_robot=False, start_threads=False)
+    try:
+        view.show_block_info("c")
+        text = view.block_info.content
+        assert text.startswith("Block **c**, described by the model:")
+        words = [line.split("*")[1].split() for line in text.splitlines() if line.startswith("- *")]
+        relations = [w for w in words if set(w) & set(relational_model.lexicon_.relations)]
+        assert relations, text
+        env = view._observed_environment()
+        assert env is not None
+        best = relational_describe(relational_model, env, "c", top_k=1)[0]
+        assert list(best.symbols) in words
+        probabilities = relational_model.predict_proba(env, relations[0])
+        assert env.object_ids[int(np.argmax(probabilities))] == "c"
     finally:
         view.close()
         server.scene.reset()

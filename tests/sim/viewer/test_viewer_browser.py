@@ -1,4 +1,5 @@
-"""The live view in headless Chromium: type a description, see the probabilities, the grasp."""
+"""The live view in headless Chromium: type a relational description, see the probabilities, the
+grasp."""
 
 from __future__ import annotations
 
@@ -45,8 +46,8 @@ pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
 
 @pytest.fixture
-def live_viewer(free_port: int, synthetic_model: IdentificationModel) -> Iterator[DemoViewer]:
-    viewer = start_viewer("127.0.0.1", free_port, SCENE, synthetic_model, shadows=False)
+def live_viewer(free_port: int, relational_model: IdentificationModel) -> Iterator[DemoViewer]:
+    viewer = start_viewer("127.0.0.1", free_port, SCENE, relational_model, shadows=False)
     yield viewer
     viewer.close()
     viewer.server.stop()
@@ -118,7 +119,7 @@ def test_describe_identify_and_screenshot(live_viewer: DemoViewer, test_output_d
             page.get_by_text("unknown symbol 'wobbly'").wait_for()
             assert live_viewer.runs_started == 0
 
-            box.fill("tall red")
+            box.fill("red next_to blue")  # a relational description: a stands by blue c
             box.press("Enter")  # the form submits on Enter as on the button
             page.get_by_role("cell", name="0.", exact=False).first.wait_for()
             # Then the plan is drawn and the robot executes it in physics.
@@ -136,6 +137,9 @@ def test_describe_identify_and_screenshot(live_viewer: DemoViewer, test_output_d
         finally:
             browser.close()
     assert live_viewer.runs_started == 1
+    result = live_viewer.last_run["result"]
+    assert result.description == ("red", "next_to", "blue")
+    assert result.perception_reused  # the robot looked at the table when the view started
     assert _changed_share(before, after) > 0.003, "the probabilities and the grasp are not drawn"
     status = live_viewer.status.content
     assert "grasped **a** and held it" in status, status
