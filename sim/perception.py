@@ -413,9 +413,10 @@ def _split_stacks(
     """Split clusters that are stacks of blocks at their ledges; new labels and the layers.
 
     A block on a bigger one leaves a ledge: part of the lower block's top face, a horizontal
-    level below the cluster's top. The points above a ledge are the upper block's if they stand
-    on the footprint of the points below it. A block that covers its support's top face
-    entirely (or all of it that the camera sees) leaves no ledge and stays merged with it.
+    level below the cluster's top. The points above a ledge are the upper block's. Blocks apart
+    never share a cluster, so a cluster with two levels is a stack. A block that covers its
+    support's top face, or all of it the camera sees but a ledge narrower than about 2 mm (one
+    pixel), leaves no level and stays merged with it.
     """
     labels = labels.copy()
     floors = np.zeros(labels.size)
@@ -428,9 +429,7 @@ def _split_stacks(
         for ledge in _levels(heights[members[flat[members]]], params)[:-1]:
             above = heights[members] > ledge + params.ledge_margin
             upper, lower = members[above], members[~above]
-            if upper.size < params.min_cluster_pixels or not _on_footprint(
-                _in_plane(points[upper], plane), _in_plane(points[lower], plane), params
-            ):
+            if upper.size < params.min_cluster_pixels or lower.size < params.min_cluster_pixels:
                 continue
             labels[upper], floors[upper], supports[upper] = next_label, ledge, below
             members, below = upper, next_label

@@ -142,23 +142,27 @@ TOP_HEIGHT_RANGE = (0.02, 0.06)
 
 
 def random_stack_scene(
-    rng: np.random.Generator, same_colour: bool = False, name: str | None = None
+    rng: np.random.Generator,
+    same_colour: bool = False,
+    name: str | None = None,
+    min_ledge: float = 0.0,
 ) -> Scene:
     """A random scene (``sim.generate``, 3-6 blocks) with blocks put on 1-2 of them, sometimes a
-    third block on top: random sizes, offsets and yaw inside the support's top face; each upper
-    block's colour differs from its support's (``same_colour``: equals it). Valid for
-    ``sim.scene``; the same ``rng`` seed gives the same scene."""
+    third block on top: random sizes, offsets and yaw, the footprint ``min_ledge`` or more inside
+    the support's top face; each upper block's colour differs from its support's
+    (``same_colour``: equals it). Valid for ``sim.scene``; the same ``rng`` seed gives the same
+    scene."""
     from sim.generate import random_scene
 
     base = random_scene(rng, int(rng.integers(3, 7)))
     blocks = list(base.blocks)
     for support in base.blocks[: int(rng.integers(1, 3))]:
-        top = _block_on(rng, support, _next_id(blocks), same_colour)
+        top = _block_on(rng, support, _next_id(blocks), same_colour, min_ledge)
         if top is None:
             continue
         blocks.append(top)
         if rng.random() < 0.3:
-            third = _block_on(rng, top, _next_id(blocks), same_colour)
+            third = _block_on(rng, top, _next_id(blocks), same_colour, min_ledge)
             blocks.extend([third] if third is not None else [])
     data: dict[str, Any] = {"blocks": [b.to_dict() for b in blocks]}
     if name is not None:
@@ -171,23 +175,31 @@ def _next_id(blocks: list[Block]) -> str:
 
 
 def _block_on(
-    rng: np.random.Generator, support: Block, block_id: str, same_colour: bool
+    rng: np.random.Generator, support: Block, block_id: str, same_colour: bool, min_ledge: float
 ) -> Block | None:
-    """A random block whose footprint lies inside ``support``'s top (None after 200 tries)."""
+    """A random block whose footprint lies ``min_ledge`` inside ``support``'s top (None if none
+    fits)."""
     c, s = math.cos(math.radians(support.yaw)), math.sin(math.radians(support.yaw))
     to_world = np.array([[c, s], [-s, c]])
     half = np.array(support.size[:2]) / 2
     colours = [k for k in COLORS if (k == support.color) == same_colour]
-    for _ in range(200):
-        sx, sy = (round(float(rng.uniform(*TOP_SIDE_RANGE)), 3) for _ in range(2))
+    colour = colours[int(rng.integers(len(colours)))] if len(colours) > 1 else colours[0]
+    largest = min(TOP_SIDE_RANGE[1], float(max(support.size[:2])) - 2 * min_ledge)
+    if largest < TOP_SIDE_RANGE[0]:
+        return None
+    for _ in range(100):
+        sx, sy = (round(float(rng.uniform(TOP_SIDE_RANGE[0], largest)), 3) for _ in range(2))
         sz = round(float(rng.uniform(*TOP_HEIGHT_RANGE)), 3)
-        x, y = np.asarray(support.position) + rng.uniform(-half, half) @ to_world
         yaw = round(float(rng.uniform(0.0, 180.0)), 1)
-        colour = colours[int(rng.integers(len(colours)))]
-        position = (round(float(x), 3), round(float(y), 3))
-        block = Block(block_id, (sx, sy, sz), position, yaw, colour, None, support.id)
+        centred = Block(block_id, (sx, sy, sz), support.position, yaw, colour, None, support.id)
+        extent = np.abs((centred.footprint() - support.position) @ to_world.T).max(axis=0)
+        room = half - min_ledge - extent
+        if np.any(room <= 0):
+            continue
+        x, y = np.asarray(support.position) + rng.uniform(-room, room) @ to_world
+        block = dataclasses.replace(centred, position=(round(float(x), 3), round(float(y), 3)))
         local = (block.footprint() - np.asarray(support.position)) @ to_world.T
-        if np.all(np.abs(local) <= half):
+        if np.all(np.abs(local) <= half - min_ledge + 1e-9):
             return block
     return None
 
@@ -255,14 +267,26 @@ def _stacks(quick: bool) -> dict[str, Any]:
 
     relational = list(relational_scenes().values())
     count = 5 if quick else 40
-    different = [random_stack_scene(np.random.default_rng(s)) for s in range(count)]
-    same = [random_stack_scene(np.random.default_rng(s), same_colour=True) for s in range(count)]
-    return {
-        "relational": _stack_scores(relational),
-        "random_stacks": _stack_scores(different),
-        "random_same_colour_stacks": _stack_scores(same),
-        "cpu_time": _stack_extraction_ms(relational + different[:10], 3 if quick else 10),
-    }
+    out: dict[str, Any] = {"relational": _stack_scores(relational)}
+    for ledge in STACK_LEDGES:
+        for same in (False, True):
+            scenes = [
+                random_stack_scene(np.random.default_rng(s), same_colour=same, min_ledge=ledge)
+                for s in range(count)
+            ]
+            out[_stack_key(ledge, same)] = _stack_scores(scenes)
+    some = [random_stack_scene(np.random.default_rng(s)) for s in range(10)]
+    out["cpu_time"] = _stack_extraction_ms(relational + some, 3 if quick else 10)
+    return out
+
+
+#: Random stacks with any ledge (the upper block may cover its support) and with 3 mm or more.
+STACK_LEDGES = (0.0, 0.003)
+
+
+def _stack_key(ledge: float, same_colour: bool) -> str:
+    colours = "same_colour" if same_colour else "colours_differ"
+    return f"random_stacks_{colours}_ledge_{round(ledge * 1000)}mm"
 
 
 def _print_stack_scores(label: str, figures: dict[str, Any]) -> None:
@@ -344,8 +368,10 @@ def run(quick: bool) -> dict[str, Any]:
     stacks = _stacks(quick)
     figures["stacks"] = stacks
     _print_stack_scores("relational scenes", stacks["relational"])
-    _print_stack_scores("random stacks (colours differ)", stacks["random_stacks"])
-    _print_stack_scores("random stacks (same colour)", stacks["random_same_colour_stacks"])
+    for ledge in STACK_LEDGES:
+        for same in (False, True):
+            label = f"random stacks, {'same colour' if same else 'colours differ'}, ledges >= "
+            _print_stack_scores(f"{label}{ledge * 1000:.0f} mm", stacks[_stack_key(ledge, same)])
     cpu = stacks["cpu_time"]
     print(
         f"   extraction CPU time, relational + 10 random stack scenes: median "
