@@ -144,6 +144,8 @@ function updateWords() {
     const on = isPressed(words, word, relations);
     const isRelation = relations.includes(word);
     chip.setAttribute("aria-pressed", String(on));
+    // a referent word while the landmark is being built: in the sentence, not in this part
+    chip.classList.toggle("used", !on && !isRelation && words.includes(word));
     chip.disabled = frozen || (!on && (isRelation ? Boolean(parts.relation) : full));
   }
   $("describe-submit").disabled = round.busy || words.length === 0;

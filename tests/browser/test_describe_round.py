@@ -48,11 +48,15 @@ def describe_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
 
 def play_until_describe_round(page: Any, server: Any, tap: bool = False) -> dict[str, Any]:
     """Join, skip identification tasks until the describe round; return its task."""
-    page.goto(server.url + "/")
-    with page.expect_response(lambda r: r.url.endswith("/api/tasks/next")):
+    # The game reads describe_every when the page loads: wait for it before counting rounds.
+    with page.expect_response(lambda r: r.url.endswith("/api/describe-tasks/config")):
+        page.goto(server.url + "/")
+    with page.expect_response(lambda r: r.url.endswith("/api/tasks/next")) as following:
         page.click("#play-anonymous")
     for round_number in range(2, DESCRIBE_EVERY + 1):
-        page.wait_for_selector('#stage[data-ready="true"]')
+        # This task on screen, not the last one's stage still marked ready.
+        shown = following.value.json()["task_id"]
+        page.wait_for_selector(f'#stage[data-task-id="{shown}"][data-ready="true"]')
         describe = round_number == DESCRIBE_EVERY
         expected = "/api/describe-tasks/next" if describe else "/api/tasks/next"
         with page.expect_response(lambda r, e=expected: r.url.endswith(e)) as following:
@@ -97,6 +101,7 @@ def test_build_a_relational_description_with_the_chips(
     assert relation_chip(page, "next_to").get_attribute("aria-pressed") == "true"
     assert page.is_disabled('#describe-relations .chip[data-word="left_of"]'), "one relation only"
     assert chip(page, "red").get_attribute("aria-pressed") == "false", "now building the landmark"
+    assert "used" in chip(page, "red").get_attribute("class"), "red is in the sentence still"
     assert "the one yours is next to" in page.inner_text("#describe-hint")
 
     # Sent without the landmark's words: the server refuses, says why, and stores nothing.
