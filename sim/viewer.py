@@ -494,6 +494,8 @@ class DemoViewer:
         self.last_run["result"] = result
         self._mark("done_s")
         self._set_status(_outcome(result))
+        if result.execution is None:  # nothing moved (e.g. refused): look again for the next one
+            self.look()
 
     def _pipeline_callbacks(self) -> Any:
         """Stage hooks drawing each stage's data; execution is paced to real time."""

@@ -64,7 +64,7 @@ class PipelineResult:
     grasp: GraspCandidate | None = None
     plan: GraspPlan | None = None
     execution: ExecutionResult | None = None
-    error: str | None = None  # why the robot did not try (nothing seen, no feasible motion)
+    error: str | None = None  # why the robot did not try (nothing seen, no motion, a block on it)
     blocked_by: list[str] = field(default_factory=list)  # objects standing on the identified one
     perception_reused: bool = False  # the frame of DemoSession.look() served (nothing had moved)
     timings: dict[str, float] = field(default_factory=dict)
@@ -143,7 +143,7 @@ class DemoSession:
         enters perception or identification.
         """
         seen = self._seen
-        self._seen = None  # a run moves the world: the next description looks again
+        self._seen = None  # one description per look: the run may move the world
         if seen is not None and np.allclose(seen[0], self._world_state(), atol=STILL_TOLERANCE):
             return seen[1], True
         return self.observe(), False
