@@ -8,9 +8,9 @@ temporary data directory seeded from the ``sim`` source (the paper and relationa
 the first start renders them, about half a minute), with every round a describe round. If the
 seed's model has no relations, a relational one is fitted and served
 (``tests/browser/served_models.py``). It finds a player whose describe target is in a relational
-scene (``r1`` ... ``r6``) if there is one, builds the ``colour relation colour`` description
-under which the model puts the most mass on the target by clicking the chips, and takes the
-picture.
+scene (``r1`` if it can), builds a ``colour relation colour`` description of the target by
+clicking the chips (the one the model reads as the target best, with a referent colour that
+fits it and a landmark colour that singles out another block), and takes the picture.
 """
 
 from __future__ import annotations
@@ -43,26 +43,50 @@ def relational_model(server: Any) -> Any:
     return services.registry.current.model
 
 
-def player_in_a_relational_scene(page: Any, url: str, tries: int = 60) -> dict[str, Any]:
-    """A new player whose describe target is in a relational scene (else the last one)."""
-    for _ in range(tries):
-        player = page.request.post(url + "/api/players", data={}).json()
-        headers = {"X-Player-Token": player["token"]}
-        task = page.request.get(url + "/api/describe-tasks/next", headers=headers).json()
-        if task["environment_id"].startswith("r"):
-            break
+def new_player(server: Any, n: int) -> dict[str, str]:
+    """A player stored straight in the store (the API creates at most 30 a minute per client)."""
+    from annotation_db.queries import create_player
+    from annotation_db.session import transaction
+
+    player = {"player_id": f"screenshot-{n:03d}", "token": f"screenshot-token-{n:03d}-{'x' * 20}",
+              "display_name": "Ada"}
+    with transaction(server.app.state.services.factory) as session:
+        create_player(session, player["player_id"], "Ada", player["token"])
     return player
 
 
+def player_in_a_relational_scene(page: Any, server: Any, tries: int = 200) -> dict[str, str]:
+    """A new player whose describe target is in r1 (else another relational scene, else the
+    last one tried)."""
+    fallback = None
+    for n in range(tries):
+        player = new_player(server, n)
+        headers = {"X-Player-Token": player["token"]}
+        task = page.request.get(server.url + "/api/describe-tasks/next", headers=headers).json()
+        if task["environment_id"] == "r1":
+            return player
+        if fallback is None and task["environment_id"].startswith("r"):
+            fallback = player
+    return fallback or player
+
+
 def best_relational_words(model: Any, server: Any, task: dict[str, Any]) -> list[str]:
-    """The ``colour relation colour`` description that gives the target the most mass."""
+    """The ``colour relation colour`` description a person would give: the model reads the
+    target in it, the referent colour fits the target and the landmark colour singles out
+    another block (the product of the three)."""
     env = server.app.state.services.catalog.environments[task["environment_id"]].environment
     target = env.object_ids.index(task["target"]["id"])
     colours = [c for c in COLOURS if c in model.lexicon_.symbols]
+    alone = {c: model.predict_proba(env, (c,)) for c in colours}
+    fits = {c: float(p[target] / p.max()) for c, p in alone.items()}
+    singles = {c: float(np.delete(p, target).max()) for c, p in alone.items()}
     candidates = [
         [a, r, b] for a in colours for r in model.lexicon_.relations for b in colours
     ]
-    scores = [float(model.predict_proba(env, tuple(words))[target]) for words in candidates]
+    scores = [
+        float(model.predict_proba(env, tuple(words))[target]) * fits[words[0]] * singles[words[2]]
+        for words in candidates
+    ]
     return candidates[int(np.argmax(scores))]
 
 
@@ -80,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
                                                      args=CHROMIUM_ARGS)
                 page = browser.new_page(viewport={"width": 1280, "height": 1000})
                 page.goto(server.url + "/")
-                player = player_in_a_relational_scene(page, server.url)
+                player = player_in_a_relational_scene(page, server)
                 page.evaluate("p => localStorage.setItem('deixis.player', JSON.stringify(p))",
                               player)
                 page.reload()
