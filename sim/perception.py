@@ -2,7 +2,8 @@
 
 depth -> point cloud -> table plane (RANSAC on a subsampled cloud) -> points above the plane and
 over the table top -> clusters (connected components of neighbouring pixels whose 3D points are
-close) -> each cluster's convex hull in the image as its mask -> 2D and 3D features.
+close) -> stacks split into their blocks (at a ledge, or where the colour changes along the
+height) -> each object's convex hull in the image as its mask -> 2D and 3D features.
 
 Ground truth is never read here: this module does not touch ``Frame.segmentation``.
 """
@@ -48,6 +49,10 @@ class ExtractionParams:
     level_width: float = 0.001  # a level's pixels lie within this height window
     min_step: float = 0.008  # a ledge lies at least this far below the next level up
     ledge_margin: float = 0.0002  # points this far above a ledge belong to the block on it
+    split_by_colour: bool = True  # split a cluster where its colour changes along its height
+    colour_distance: float = 0.03  # chromaticity change (r, g / (r + g + b)) that splits
+    colour_contrast: float = 3.0  # ... and how many times the two parts' spread it must be
+    colour_min_pixels: int = 20  # each part of a colour cut has at least this many pixels
     seed: int = 0  # RANSAC's random stream
 
 
@@ -404,10 +409,8 @@ def _split_stacks(
     shape: tuple[int, int],
     us: np.ndarray,
     vs: np.ndarray,
-    points: np.ndarray,
     heights: np.ndarray,
     labels: np.ndarray,
-    plane: TablePlane,
     params: ExtractionParams,
 ) -> tuple[np.ndarray, Layers]:
     """Split clusters that are stacks of blocks at their ledges; new labels and the layers.
@@ -416,7 +419,7 @@ def _split_stacks(
     level below the cluster's top. The points above a ledge are the upper block's. Blocks apart
     never share a cluster, so a cluster with two levels is a stack. A block that covers its
     support's top face, or all of it the camera sees but a ledge narrower than about 2 mm (one
-    pixel), leaves no level and stays merged with it.
+    pixel), leaves no level; only a change of colour can split it (:func:`_split_by_colour`).
     """
     labels = labels.copy()
     floors = np.zeros(labels.size)
@@ -437,9 +440,66 @@ def _split_stacks(
     return labels, Layers(floors, supports)
 
 
-def _in_plane(points: np.ndarray, plane: TablePlane) -> np.ndarray:
-    """Camera-frame points in the table plane's 2D basis, float32."""
-    return _transform(points, plane.basis.T).astype(np.float32)
+def _split_by_colour(
+    rgb: np.ndarray, heights: np.ndarray, labels: np.ndarray, layers: Layers,
+    params: ExtractionParams,
+) -> tuple[np.ndarray, Layers]:
+    """Split clusters whose colour changes along their height into the blocks of a stack.
+
+    One block's faces differ in shading, not in chromaticity (r, g over r + g + b); two blocks
+    of different colours differ in it. A cluster is cut at the height where the mean
+    chromaticity below and above differ most, if they differ by ``colour_distance`` (and by
+    ``colour_contrast`` times their spread); this finds stacks with no ledge to see.
+    """
+    labels, floors, supports = labels.copy(), layers.floors.copy(), layers.supports.copy()
+    total = rgb.astype(np.float32).sum(axis=1, keepdims=True) + 3.0
+    chroma = (rgb[:, :2].astype(np.float32) + 1.0) / total
+    next_label = int(labels.max()) + 1
+    for _ in range(3):  # a three-block stack needs two cuts
+        cuts = _colour_cuts(chroma, heights, labels, floors, params)
+        for label, cut in cuts:
+            upper = (labels == label) & (heights > cut)
+            labels[upper], floors[upper], supports[upper] = next_label, cut, label
+            next_label += 1
+        if not cuts:
+            break
+    return labels, Layers(floors, supports)
+
+
+def _colour_cuts(
+    chroma: np.ndarray, heights: np.ndarray, labels: np.ndarray, floors: np.ndarray,
+    params: ExtractionParams,
+) -> list[tuple[int, float]]:
+    """(label, height) of each cluster's colour cut, all clusters at once (see the caller)."""
+    kept = np.nonzero(labels >= 0)[0]
+    if kept.size == 0:
+        return []
+    order = kept[np.lexsort((heights[kept], labels[kept]))]
+    lab, h, c = labels[order], heights[order].astype(np.float64), chroma[order].astype(np.float64)
+    starts = np.concatenate([[0], np.nonzero(np.diff(lab))[0] + 1])
+    counts = np.diff(np.append(starts, lab.size))
+    segment = np.repeat(np.arange(starts.size), counts)
+    first, n = starts[segment], counts[segment]
+    below = np.arange(lab.size) - first + 1  # points at or below each point, in its cluster
+    sums = np.vstack([np.zeros((1, 4)), np.cumsum(np.hstack([c, c * c]), axis=0)])
+    low = sums[np.arange(lab.size) + 1] - sums[first]
+    high = sums[first + n] - sums[first] - low
+    above = np.maximum(n - below, 1)[:, None]
+    mean_low, mean_high = low[:, :2] / below[:, None], high[:, :2] / above
+    spread = (low[:, 2:] / below[:, None] - mean_low**2).sum(axis=1)
+    spread += (high[:, 2:] / above - mean_high**2).sum(axis=1)
+    distance = np.linalg.norm(mean_high - mean_low, axis=1)
+    top = np.maximum.reduceat(h, starts)[segment]
+    usable = (below >= params.colour_min_pixels) & (n - below >= params.colour_min_pixels)
+    usable &= (h - floors[order] >= params.min_step) & (top - h >= params.min_step)
+    usable &= distance >= params.colour_contrast * np.sqrt(np.maximum(spread, 0.0) + 1e-4)
+    score = np.where(usable, distance, -1.0)
+    best = np.maximum.reduceat(score, starts)
+    cuts = []
+    for s in np.nonzero(best >= params.colour_distance)[0]:
+        at = starts[s] + int(np.argmax(score[starts[s] : starts[s] + counts[s]]))
+        cuts.append((int(lab[at]), float(h[at])))
+    return cuts
 
 
 def _strips(labels: np.ndarray, counts: np.ndarray, us: np.ndarray, vs: np.ndarray) -> np.ndarray:
@@ -562,10 +622,11 @@ def extract_objects(
         return []
     shape = frame.depth.shape
     labels = _cluster_labels(shape, us, vs, points, plane, params)
+    layers = Layers(np.zeros(labels.size), np.full(labels.size, -1, dtype=labels.dtype))
     if params.split_stacks:
-        labels, layers = _split_stacks(shape, us, vs, points, heights, labels, plane, params)
-    else:
-        layers = Layers(np.zeros(labels.size), np.full(labels.size, -1, dtype=labels.dtype))
+        labels, layers = _split_stacks(shape, us, vs, heights, labels, params)
+    if params.split_by_colour:
+        labels, layers = _split_by_colour(frame.rgb[vs, us], heights, labels, layers, params)
     # -1: no object (table, background); -2: noise, which is not the table either.
     label_image = np.full(shape, -1, dtype=np.int64)
     label_image[vs, us] = np.where(labels >= 0, labels, -2)

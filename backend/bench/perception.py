@@ -250,7 +250,7 @@ def _stack_extraction_ms(scenes: list[Scene], repeats: int) -> dict[str, float]:
         with physics_client() as client:
             build_scene(client, scene)
             frames.append(render(client))
-    off = dataclasses.replace(DEFAULT_PARAMS, split_stacks=False)
+    off = dataclasses.replace(DEFAULT_PARAMS, split_stacks=False, split_by_colour=False)
     out = {}
     for label, params in (("split_ms_median", DEFAULT_PARAMS), ("no_split_ms_median", off)):
         times = [

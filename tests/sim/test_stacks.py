@@ -105,9 +105,37 @@ def test_a_three_block_stack_splits_into_three() -> None:
     assert heights == pytest.approx([0.05, 0.09, 0.12], abs=0.003)
 
 
-def test_without_splitting_a_stack_is_one_object(pb_client: int) -> None:
-    scene = _relational("r2")  # two stacks, two single blocks
+def test_each_cue_alone_splits_the_stacks_of_r2_and_without_both_they_merge(
+    pb_client: int,
+) -> None:
+    scene = _relational("r2")  # two yellow cubes on wider green and blue blocks, two singles
     build_scene(pb_client, scene)
     frame = render(pb_client)
-    unsplit = extract_objects(frame, dataclasses.replace(DEFAULT_PARAMS, split_stacks=False))
-    assert (len(unsplit), len(extract_objects(frame))) == (4, 6)
+
+    def count(ledge: bool, colour: bool) -> int:
+        params = dataclasses.replace(DEFAULT_PARAMS, split_stacks=ledge, split_by_colour=colour)
+        return len(extract_objects(frame, params))
+
+    assert [count(True, True), count(True, False), count(False, True)] == [6, 6, 6]
+    assert count(False, False) == 4
+
+
+@pytest.mark.parametrize(("lower", "upper"), [("white", "wood"), ("blue", "green")])
+def test_a_block_covering_its_support_splits_by_colour(lower: str, upper: str) -> None:
+    """No ledge to see: the upper block's footprint is its support's whole top face."""
+    scene = parse_scene(
+        {
+            "blocks": [
+                {"id": "a", "color": lower, "size": [0.05, 0.05, 0.05], "position": [-0.1, 0.0]},
+                {"id": "b", "color": upper, "size": [0.05, 0.05, 0.04], "position": [-0.1, 0.0],
+                 "on": "a"},
+                {"id": "c", "color": upper, "size": [0.04, 0.04, 0.04], "position": [0.1, 0.05]},
+            ]
+        }
+    )
+    observation = observe_scene(scene)
+    _assert_every_block_apart(scene, observation, min_iou=0.85)
+    assert _feature(observation, "a", "height_3d") == pytest.approx(0.05, abs=0.003)
+    assert _feature(observation, "b", "centroid_z") == pytest.approx(0.07, abs=0.003)
+    no_colour = dataclasses.replace(DEFAULT_PARAMS, split_by_colour=False)
+    assert len(extract_objects(observation.frame, no_colour)) == 2  # the ledge cue alone cannot
