@@ -12,6 +12,7 @@ per submit.
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
 import queue
 import threading
@@ -70,6 +71,7 @@ class SelectionWriter:
             raise TypeError("the selection writer needs a session factory bound to an engine")
         self._engine: Engine = bind
         self._insert = _insert_skipping_stored(bind.dialect.name)
+        self._sqlite = _SqliteBatch(factory, bind) if bind.dialect.name == "sqlite" else None
         self._queue: queue.Queue[_Item | None] = queue.Queue()
         self._thread = threading.Thread(target=self._run, name="selection-writer", daemon=True)
         self._thread.start()
@@ -135,10 +137,16 @@ class SelectionWriter:
         fresh: dict[str, NewSelection] = {}
         for new in batch:
             fresh.setdefault(new.client_id, new)
+        # In client-id order, so two writers inserting the same ids lock them alike
+        # (PostgreSQL) and cannot deadlock.
+        rows = sorted(fresh.values(), key=_client_id)
+        if self._sqlite is not None:
+            stored = self._sqlite.store_all_new(rows)
+            if stored is not None:  # every client id was new (the usual case)
+                owners, done = stored
+                return _settle(batch, set(owners), owners, done)
         with writer_turn(self._factory), self._engine.begin() as connection:
-            # In client-id order, so two writers inserting the same ids lock them alike
-            # (PostgreSQL) and cannot deadlock.
-            owners = self._insert(connection, sorted(fresh.values(), key=_client_id))
+            owners = self._insert(connection, rows)
             inserted = set(owners)
             stored_before = set(fresh) - inserted
             if stored_before:
@@ -148,6 +156,100 @@ class SelectionWriter:
 
 
 _Row = tuple[int, str, int]  # selection id, player id, task id
+
+_COLUMNS = (
+    "player_id",
+    "task_id",
+    "outcome",
+    "selected",
+    "client_id",
+    "synthetic",
+    "gold_agreement",
+    "supersedes_id",
+    "created_at",
+)
+_SQLITE_SUMMARY = (
+    "SELECT changes(), "
+    "(SELECT json_group_array(json_array(client_id, id, player_id, task_id)) FROM selections"
+    " WHERE client_id IN ({client_ids})), "
+    "(SELECT json_group_object(player_id, n) FROM (SELECT player_id, COUNT(DISTINCT task_id)"
+    " AS n FROM selections WHERE player_id IN ({players}) GROUP BY player_id))"
+)
+
+
+class _SqliteBatch:
+    """A batch in two statements whose answers are one row each, for SQLite.
+
+    SQLite's driver lets go of the GIL at every row it steps through, and the writer thread
+    then waits for the busy event loop to hand it back each time; so the batch is one
+    multi-row ``INSERT ... ON CONFLICT DO NOTHING`` (one step) and one ``SELECT`` answering
+    ``changes()``, the rows' ids and the players' done counts as JSON (one step). When
+    ``changes()`` shows that some client id was stored before, the batch is rolled back and
+    the caller stores it the general way (``RETURNING`` tells new rows from repeats).
+    """
+
+    def __init__(self, factory: sessionmaker[Session], engine: Engine) -> None:
+        self._factory = factory
+        self._engine = engine
+        dialect = engine.dialect
+        types = [_TABLE.c[name].type.dialect_impl(dialect) for name in _COLUMNS]
+        processors = [t.bind_processor(dialect) for t in types]
+        self._processors = [p or _identity for p in processors]
+        self._inserts: dict[int, str] = {}
+
+    def store_all_new(
+        self, rows: list[NewSelection]
+    ) -> tuple[dict[str, _Row], dict[str, int]] | None:
+        """Store ``rows`` if none of their client ids is stored yet (else store nothing: None)."""
+        players = sorted({n.player_id for n in rows})
+        summary = _SQLITE_SUMMARY.format(
+            client_ids=", ".join("?" * len(rows)), players=", ".join("?" * len(players))
+        )
+        with (
+            writer_turn(self._factory),
+            self._engine.connect() as connection,
+            connection.begin() as transaction,
+        ):
+            connection.exec_driver_sql(self._insert_sql(len(rows)), self._parameters(rows))
+            found = connection.exec_driver_sql(
+                summary, (*(n.client_id for n in rows), *players)
+            ).one()
+            changed, owners_json, done_json = found
+            if changed != len(rows):
+                transaction.rollback()  # store nothing; the caller stores it the general way
+                return None
+        owners = {
+            cid: (row_id, player, task) for cid, row_id, player, task in json.loads(owners_json)
+        }
+        done = {p: 0 for p in players}
+        done.update(json.loads(done_json))
+        return owners, done
+
+    def _insert_sql(self, n: int) -> str:
+        sql = self._inserts.get(n)
+        if sql is None:
+            one = "(" + ", ".join("?" * len(_COLUMNS)) + ")"
+            sql = (
+                f"INSERT INTO selections ({', '.join(_COLUMNS)}) VALUES "
+                + ", ".join([one] * n)
+                + " ON CONFLICT (client_id) DO NOTHING"
+            )
+            self._inserts[n] = sql
+        return sql
+
+    def _parameters(self, rows: list[NewSelection]) -> tuple[Any, ...]:
+        processors = self._processors
+        parameters: list[Any] = []
+        for new in rows:
+            values = _values(new)
+            parameters.extend(p(values[c]) for p, c in zip(processors, _COLUMNS, strict=True))
+        return tuple(parameters)
+
+
+def _identity(value: Any) -> Any:
+    return value
+
+
 _Insert = Callable[[Connection, list[NewSelection]], dict[str, _Row]]
 
 
