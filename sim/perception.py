@@ -52,7 +52,8 @@ class ExtractionParams:
     split_by_colour: bool = True  # split a cluster where its colour changes along its height
     colour_distance: float = 0.03  # chromaticity change (r, g / (r + g + b)) that splits
     colour_contrast: float = 3.0  # ... and how many times the two parts' spread it must be
-    colour_min_pixels: int = 20  # each part of a colour cut has at least this many pixels
+    colour_min_pixels: int = 8  # each part of a colour cut has this many sampled pixels
+    colour_stride: int = 3  # the colour cut looks at every n-th object pixel along the rows
     seed: int = 0  # RANSAC's random stream
 
 
@@ -452,11 +453,13 @@ def _split_by_colour(
     ``colour_contrast`` times their spread); this finds stacks with no ledge to see.
     """
     labels, floors, supports = labels.copy(), layers.floors.copy(), layers.supports.copy()
-    total = rgb.astype(np.float32).sum(axis=1, keepdims=True) + 3.0
-    chroma = (rgb[:, :2].astype(np.float32) + 1.0) / total
+    # Every few pixels along the rows tell the colours apart as well as all of them do.
+    sample = slice(None, None, params.colour_stride)
+    pixels = rgb[sample].astype(np.float32)
+    chroma = (pixels[:, :2] + 1.0) / (pixels.sum(axis=1, keepdims=True) + 3.0)
     next_label = int(labels.max()) + 1
     for _ in range(3):  # a three-block stack needs two cuts
-        cuts = _colour_cuts(chroma, heights, labels, floors, params)
+        cuts = _colour_cuts(chroma, heights[sample], labels[sample], floors[sample], params)
         for label, cut in cuts:
             upper = (labels == label) & (heights > cut)
             labels[upper], floors[upper], supports[upper] = next_label, cut, label
@@ -474,7 +477,7 @@ def _colour_cuts(
     kept = np.nonzero(labels >= 0)[0]
     if kept.size == 0:
         return []
-    order = kept[np.lexsort((heights[kept], labels[kept]))]
+    order = kept[np.argsort(labels[kept] + heights[kept].astype(np.float64))]  # heights < 1 m
     lab, h, c = labels[order], heights[order].astype(np.float64), chroma[order].astype(np.float64)
     starts = np.concatenate([[0], np.nonzero(np.diff(lab))[0] + 1])
     counts = np.diff(np.append(starts, lab.size))
