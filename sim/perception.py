@@ -457,15 +457,22 @@ def _split_by_colour(
     sample = slice(None, None, params.colour_stride)
     pixels = rgb[sample].astype(np.float32)
     chroma = (pixels[:, :2] + 1.0) / (pixels.sum(axis=1, keepdims=True) + 3.0)
+    sampled_heights = heights[sample]
+    look = np.arange(sampled_heights.size)  # sampled points whose clusters may still be cut
     next_label = int(labels.max()) + 1
-    for _ in range(3):  # a three-block stack needs two cuts
-        cuts = _colour_cuts(chroma, heights[sample], labels[sample], floors[sample], params)
+    for _ in range(3):  # a three-block stack needs two cuts; only the parts cut are looked at
+        sampled = labels[sample]
+        cuts = _colour_cuts(
+            chroma[look], sampled_heights[look], sampled[look], floors[sample][look], params
+        )
         for label, cut in cuts:
             upper = (labels == label) & (heights > cut)
             labels[upper], floors[upper], supports[upper] = next_label, cut, label
             next_label += 1
         if not cuts:
             break
+        parts = [label for label, _ in cuts] + list(range(next_label - len(cuts), next_label))
+        look = np.nonzero(np.isin(labels[sample], parts))[0]
     return labels, Layers(floors, supports)
 
 
