@@ -39,10 +39,6 @@ METHOD_NOT_ALLOWED = "this route does not take that method; see /docs for the ro
 UNKNOWN_TARGET = (
     "target {target!r} is not an object of environment {environment}; its objects are {objects}"
 )
-DESCRIPTION_SYMBOLS = "a description has 1-{most} lexicon symbols; the lexicon is {lexicon}"
-DESCRIPTION_UNKNOWN_SYMBOLS = (
-    "symbol(s) {unknown} are not in the lexicon; use only these: {lexicon}"
-)
 DESCRIPTION_CLIENT_ID_CONFLICT = (
     "this client_id was already used for another description; make a fresh uuid4 for every submit"
 )

@@ -99,6 +99,7 @@ ERROR_SCHEMA = {
     "properties": {
         "detail": {"type": "string", "description": "what is wrong and how to fix it"},
         "lexicon": {"type": "array", "items": {"type": "string"}},
+        "relations": {"type": "array", "items": {"type": "string"}},
     },
     "required": ["detail"],
 }
