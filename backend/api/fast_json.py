@@ -10,6 +10,7 @@ installed (a dependency of viser), else with the standard library.
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Callable
 from email.message import Message
@@ -35,7 +36,9 @@ except ImportError:  # pragma: no cover - msgspec comes with viser
 _MISSING_BODY = [{"type": "missing", "loc": ("body",), "msg": "Field required", "input": None}]
 
 
+@functools.lru_cache(maxsize=64)
 def _is_json(content_type: str) -> bool:
+    """Whether ``content_type`` is JSON, as FastAPI decides it (clients send few distinct ones)."""
     message = Message()
     message["content-type"] = content_type
     subtype = message.get_content_subtype()

@@ -125,10 +125,24 @@ def _start_server(
     raise RuntimeError("the benchmark server did not start within 600 s")
 
 
-def _wrk(url: str, script: str, seconds: int) -> dict[str, float]:
+def _cpu_seconds(pid: int) -> float | None:
+    """User + system CPU time of process ``pid`` (all its threads), from /proc (Linux)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _wrk(url: str, script: str, seconds: int, server_pid: int | None = None) -> dict[str, float]:
+    """wrk's figures; with ``server_pid``, also the server's CPU time per request (CPU_US).
+
+    CPU per request varies far less with what else runs on the machine than requests/s do.
+    """
     with tempfile.NamedTemporaryFile("w", suffix=".lua", delete=False) as f:
         f.write(script)
         path = f.name
+    cpu_before = _cpu_seconds(server_pid) if server_pid else None
     try:
         out = subprocess.run(
             ["wrk", "-t2", f"-c{CONNECTIONS}", f"-d{seconds}s", "-s", path, url],
@@ -138,8 +152,11 @@ def _wrk(url: str, script: str, seconds: int) -> dict[str, float]:
         ).stdout
     finally:
         os.unlink(path)
-    figures = dict(re.findall(r"^([A-Z0-9]+) ([\d.]+)$", out, flags=re.MULTILINE))
-    return {k: float(v) for k, v in figures.items()}
+    cpu_after = _cpu_seconds(server_pid) if server_pid else None
+    figures = {k: float(v) for k, v in re.findall(r"^([A-Z0-9]+) ([\d.]+)$", out, flags=re.M)}
+    if cpu_before is not None and cpu_after is not None and figures.get("N"):
+        figures["CPU_US"] = (cpu_after - cpu_before) / figures["N"] * 1e6
+    return figures
 
 
 def _load() -> str:
@@ -148,9 +165,10 @@ def _load() -> str:
 
 
 def _print(name: str, f: dict[str, float]) -> None:
+    cpu = f"   server CPU {f['CPU_US']:4.0f} us/req" if "CPU_US" in f else ""
     print(
         f"   {name:<28} {f['RPS']:8.0f} req/s   p50 {f['P50'] / 1000:6.2f} ms"
-        f"   p99 {f['P99'] / 1000:6.2f} ms   errors {int(f['ERR'])}"
+        f"   p99 {f['P99'] / 1000:6.2f} ms   errors {int(f['ERR'])}{cpu}"
     )
 
 
@@ -164,7 +182,7 @@ def _count_human_selections(data_dir: Path) -> tuple[int, int]:
     return int(rows), int(distinct)
 
 
-def _identify_vs_trivial(base: str, seconds: int, label: str) -> dict[str, Any]:
+def _identify_vs_trivial(base: str, seconds: int, label: str, pid: int) -> dict[str, Any]:
     env_id = _request(f"{base}/api/environments")[0]["id"]
     identify_body = json.dumps({"description": "green left", "environment_id": env_id})
     scripts = {
@@ -176,7 +194,7 @@ def _identify_vs_trivial(base: str, seconds: int, label: str) -> dict[str, Any]:
     rounds: dict[str, list[dict[str, float]]] = {"trivial": [], "identify": []}
     for _ in range(2):  # interleaved, so a busy moment of the machine hits both alike
         for name, (url, script) in scripts.items():
-            rounds[name].append(_wrk(url, script, seconds))
+            rounds[name].append(_wrk(url, script, seconds, pid))
     trivial = max(rounds["trivial"], key=lambda f: f["RPS"])
     identify = max(rounds["identify"], key=lambda f: f["RPS"])
     ratio = identify["RPS"] / trivial["RPS"]
@@ -189,7 +207,7 @@ def _identify_vs_trivial(base: str, seconds: int, label: str) -> dict[str, Any]:
     return {"trivial": trivial, "identify": identify, "identify_to_trivial": ratio}
 
 
-def _submits(base: str, data_dir: Path, seconds: int) -> dict[str, Any]:
+def _submits(base: str, data_dir: Path, seconds: int, pid: int) -> dict[str, Any]:
     tokens = [
         _request(f"{base}/api/players", {"display_name": f"bench {i}"})["token"]
         for i in range(N_PLAYERS)
@@ -197,7 +215,7 @@ def _submits(base: str, data_dir: Path, seconds: int) -> dict[str, Any]:
     task_id = _request(f"{base}/api/tasks/next", headers={"X-Player-Token": tokens[0]})["task_id"]
     before, _ = _count_human_selections(data_dir)
     script = _SUBMIT_LUA.format(task_id=task_id, tokens=", ".join(f'"{t}"' for t in tokens))
-    submit = _wrk(f"{base}/api/selections", script, seconds)
+    submit = _wrk(f"{base}/api/selections", script, seconds, pid)
     time.sleep(0.5)  # let in-flight requests finish
     rows, distinct = _count_human_selections(data_dir)
     rows -= before
@@ -305,9 +323,9 @@ def run(quick: bool) -> dict[str, Any]:
             base = f"http://127.0.0.1:{port}"
             server = _start_server(data_dir, port, seed, cache_size)
             try:
-                results[label] = _identify_vs_trivial(base, seconds, label)
+                results[label] = _identify_vs_trivial(base, seconds, label, server.pid)
                 if cache_size == 0:
-                    results["submits"] = _submits(base, data_dir, seconds)
+                    results["submits"] = _submits(base, data_dir, seconds, server.pid)
             finally:
                 server.terminate()
                 server.wait(timeout=30)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import base64
 import binascii
 import io
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -47,19 +48,22 @@ class Scores:
 
     ``terms`` are the description's words, each once (a relational description's relation word
     carries the relation's term; its landmark words that are not also referent words carry 0).
+    Plain lists: an environment has a handful of objects, for which Python's floats are
+    quicker than numpy's calls.
     """
 
     object_ids: tuple[str, ...]
     terms: tuple[str, ...]
-    probabilities: np.ndarray  # (n_objects,)
-    contributions: np.ndarray  # (n_objects, n_terms)
+    probabilities: list[float]  # per object
+    contributions: list[list[float]]  # per object, per term
 
     def ranked(self) -> list[RankedObject]:
         """One :class:`RankedObject` per object, in the environment's order."""
-        table = self.contributions.tolist()
         return [
             RankedObject(oid, p, dict(zip(self.terms, row, strict=True)))
-            for oid, p, row in zip(self.object_ids, self.probabilities.tolist(), table, strict=True)
+            for oid, p, row in zip(
+                self.object_ids, self.probabilities, self.contributions, strict=True
+            )
         ]
 
 
@@ -70,6 +74,7 @@ class SymbolTable:
 
     column: dict[str, int]
     scores: np.ndarray  # (n_objects, n_symbols)
+    rows: list[list[float]]  # the same, as Python floats
 
 
 def symbol_table(served: ServedModel, env: Environment) -> SymbolTable:
@@ -84,27 +89,30 @@ def symbol_table(served: ServedModel, env: Environment) -> SymbolTable:
         parts = served.model.explain(env, symbols)
         scores = np.column_stack([parts[s] for s in symbols])
         scores.setflags(write=False)
-        table = SymbolTable({s: i for i, s in enumerate(symbols)}, scores)
+        table = SymbolTable({s: i for i, s in enumerate(symbols)}, scores, scores.tolist())
         served.symbol_tables[env] = table
     return table
 
 
-def _softmax(scores: np.ndarray) -> np.ndarray:
-    e = np.exp(scores - scores.max())
-    return e / e.sum()
+def _softmax(scores: list[float]) -> list[float]:
+    top = max(scores)
+    e = [math.exp(s - top) for s in scores]
+    total = math.fsum(e)
+    return [x / total for x in e]
 
 
 def _contributions(
     served: ServedModel, env: Environment, symbols: tuple[str, ...], relational: bool
-) -> tuple[tuple[str, ...], np.ndarray]:
-    """Each term of the description once, and its contribution per object (n_objects, n_terms)."""
+) -> tuple[tuple[str, ...], list[list[float]]]:
+    """Each term of the description once, and its contribution per object (per object, per term)."""
     if not relational:
         table = symbol_table(served, env)
-        return symbols, table.scores[:, [table.column[s] for s in symbols]]
+        columns = [table.column[s] for s in symbols]
+        return symbols, [[row[c] for c in columns] for row in table.rows]
     # explain() keys each term once: in "red next_to red" the word red is one term (the
     # referent's), the landmark's red acts through the relation term.
     parts = served.model.explain(env, symbols)
-    return tuple(parts), np.column_stack(list(parts.values()))
+    return tuple(parts), np.column_stack(list(parts.values())).tolist()
 
 
 def score(
@@ -121,9 +129,9 @@ def score(
     relational = any(s in relations for s in symbols)
     terms, contributions = _contributions(served, env, symbols, relational)
     if listener == "pragmatic":
-        probabilities = pragmatic_proba(served.model, env, symbols)
+        probabilities = pragmatic_proba(served.model, env, symbols).tolist()
     else:
-        probabilities = _softmax(contributions.sum(axis=1))
+        probabilities = _softmax([math.fsum(row) for row in contributions])
     return Scores(env.object_ids, terms, probabilities, contributions)
 
 

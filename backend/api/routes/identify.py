@@ -59,10 +59,11 @@ class AnswerCache:
 def _encode(scores: Scores, version: str) -> bytes:
     """The answer in the shape of IdentifyResponse, as JSON bytes."""
     terms = scores.terms
-    rows = scores.contributions.tolist()
     objects = [
         {"id": oid, "probability": p, "contributions": dict(zip(terms, row, strict=True))}
-        for oid, p, row in zip(scores.object_ids, scores.probabilities.tolist(), rows, strict=True)
+        for oid, p, row in zip(
+            scores.object_ids, scores.probabilities, scores.contributions, strict=True
+        )
     ]
     return encode({"objects": objects, "model_version": version})
 

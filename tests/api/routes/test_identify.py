@@ -220,8 +220,9 @@ def test_a_word_in_referent_and_landmark_is_one_term_and_scores_are_the_models(
     scores = score(served, env, symbols)
     assert scores.terms == ("red", "next_to")  # ... but one term: the referent's
     explained = served.model.explain(env, "red next_to red")
-    np.testing.assert_allclose(scores.contributions[:, 0], explained["red"])
-    np.testing.assert_allclose(scores.contributions[:, 1], explained["next_to"])
+    contributions = np.array(scores.contributions)
+    np.testing.assert_allclose(contributions[:, 0], explained["red"])
+    np.testing.assert_allclose(contributions[:, 1], explained["next_to"])
     expected = served.model.predict_proba(env, "red next_to red")
     np.testing.assert_allclose(scores.probabilities, expected, atol=1e-12)
     # Counting 'red' twice, as summing over the words did, gives other probabilities.
