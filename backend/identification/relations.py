@@ -19,12 +19,23 @@ offset_2d       [(x_o - x_l) / s_x, (y_o - y_l) / s_y]; s = max(std_E, 0.02)
 distance_2d     [d_ol / mean_E d, (d_ol / mean_E d)^2]; d the image distance of the centres
 stack_2d        [overlap_x(o, l), (y_o - y_l) / s_y, |gap_y(o, l)| / max(h_l, 0.005)]
 stack_3d        [dz / 0.05 m, d_xy / 0.05 m, exp(-(d_xy / extent_short_l)^2)]      (3D only)
+offset_3d       [tanh(dx / 0.05 m), tanh(dy / 0.05 m)] on the table plane          (3D only)
+alignment_3d    [(|dx| - |dy|) / d_xy]: +1 side by side along x, -1 along y          (3D only)
+distance_3d     [exp(-(d_xy / 0.2 m)^2), exp(-(d_xy / nearest_o - 1)^2 / 0.25)]        (3D only)
 ==============  ===========================================================================
 
 overlap_x is the length of the overlap of the two image bounding boxes along x divided by the
 referent's width; gap_y the image distance between the referent's bottom edge and the
 landmark's centre (a block on another covers the upper part of its top face). dz is the centroid
 height difference and d_xy the centroid distance in the table plane (metres).
+
+The table-plane groups read the 3D centroids (metres, table frame: +x to the camera's right, +y
+away from the camera, so ``behind`` is dy > 0). Their offsets saturate (a block 5 cm to the left
+is as much "left of" as one 30 cm to the left); ``distance_3d`` says whether the landmark is
+within reach (0.2 m) and whether it is about as near as the referent's nearest neighbour
+(nearest_o, the distance to the closest other object, at least 1 cm). On data with 3D features
+they replace ``offset_2d`` and ``distance_2d`` (:attr:`PairGroup.replaces`); on 2D-only data
+they are dropped and the 2D groups are used.
 """
 
 from __future__ import annotations
@@ -42,6 +53,13 @@ POSITION_FLOOR = 0.02
 DISTANCE_FLOOR = 0.02
 HEIGHT_FLOOR = 0.005
 METRE_SCALE = 0.05
+#: Table-plane offset at which a direction is clear (metres; tanh(1) = 0.76).
+PLANE_OFFSET_SCALE = 0.05
+#: Table-plane distance beyond which a landmark is out of reach (metres).
+PLANE_RANGE = 0.2
+#: Width of "about as near as the nearest neighbour", in squared distance ratio.
+NEAREST_WIDTH = 0.25
+NEAREST_FLOOR = 0.01
 
 
 def _spread(values: np.ndarray, floor: float) -> float:
@@ -90,6 +108,40 @@ def _stack_3d(env: Environment) -> np.ndarray:
     )
 
 
+def _plane_offsets(env: Environment) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """dx[o, l], dy[o, l] and the distance between the centroids on the table plane (metres)."""
+    dx = _differences(env.column("centroid_x"))
+    dy = _differences(env.column("centroid_y"))
+    return dx, dy, np.hypot(dx, dy)
+
+
+def _offset_3d(env: Environment) -> np.ndarray:
+    dx, dy, _ = _plane_offsets(env)
+    return np.stack([np.tanh(dx / PLANE_OFFSET_SCALE), np.tanh(dy / PLANE_OFFSET_SCALE)], axis=-1)
+
+
+def _alignment_3d(env: Environment) -> np.ndarray:
+    dx, dy, d = _plane_offsets(env)
+    along = np.divide(np.abs(dx) - np.abs(dy), d, out=np.zeros_like(d), where=d > 0)
+    return along[..., None]
+
+
+def _nearest_distance(d: np.ndarray) -> np.ndarray:
+    """Each object's distance to its closest other object (at least NEAREST_FLOOR)."""
+    if d.shape[0] < 2:
+        return np.ones(d.shape[0])
+    off_diagonal = np.where(np.eye(d.shape[0], dtype=bool), np.inf, d)
+    return np.maximum(off_diagonal.min(axis=1), NEAREST_FLOOR)
+
+
+def _distance_3d(env: Environment) -> np.ndarray:
+    _, _, d = _plane_offsets(env)
+    ratio = d / _nearest_distance(d)[:, None]
+    within = np.exp(-((d / PLANE_RANGE) ** 2))
+    nearest_like = np.exp(-((ratio - 1.0) ** 2) / NEAREST_WIDTH)
+    return np.stack([within, nearest_like], axis=-1)
+
+
 @dataclass(frozen=True)
 class PairGroup:
     """A named pairwise feature map: the raw columns it needs, its outputs and the function."""
@@ -98,6 +150,8 @@ class PairGroup:
     requires: tuple[str, ...]
     outputs: tuple[str, ...]
     function: Callable[[Environment], np.ndarray]
+    #: groups this one stands in for when both are usable (the 2D fallbacks of a 3D group)
+    replaces: tuple[str, ...] = ()
 
     @property
     def size(self) -> int:
@@ -108,6 +162,8 @@ class PairGroup:
         """psi(o, l) for every ordered pair of objects, shape (n_objects, n_objects, size)."""
         return self.function(env)
 
+
+_PLANE_COLUMNS = ("centroid_x", "centroid_y")
 
 PAIR_GROUPS: dict[str, PairGroup] = {
     g.name: g
@@ -126,15 +182,33 @@ PAIR_GROUPS: dict[str, PairGroup] = {
             ("dz", "distance_xy", "footprint_overlap"),
             _stack_3d,
         ),
+        PairGroup(
+            "offset_3d",
+            _PLANE_COLUMNS,
+            ("dx_plane", "dy_plane"),
+            _offset_3d,
+            replaces=("offset_2d",),
+        ),
+        PairGroup("alignment_3d", _PLANE_COLUMNS, ("along_x",), _alignment_3d),
+        PairGroup(
+            "distance_3d",
+            _PLANE_COLUMNS,
+            ("within_range", "nearest_like"),
+            _distance_3d,
+            replaces=("distance_2d",),
+        ),
     )
 }
 
 
 def usable_groups(groups: Sequence[str], envs: Sequence[Environment]) -> tuple[str, ...]:
-    """The groups among ``groups`` whose raw columns every environment in ``envs`` has."""
-    return tuple(
+    """The groups among ``groups`` whose raw columns every environment in ``envs`` has, less
+    those that another usable group of ``groups`` replaces."""
+    usable = [
         g for g in groups if all(all(e.has(r) for r in PAIR_GROUPS[g].requires) for e in envs)
-    )
+    ]
+    replaced = {r for g in usable for r in PAIR_GROUPS[g].replaces}
+    return tuple(g for g in usable if g not in replaced)
 
 
 def pair_features(env: Environment, groups: Sequence[str]) -> np.ndarray:

@@ -20,9 +20,12 @@ from backend.identification.lexicon import (
 )
 from backend.identification.model import IdentificationModel, Objective, compile_design
 from backend.identification.relations import (
+    PLANE_OFFSET_SCALE,
+    PLANE_RANGE,
     expected_pair_features,
     landmark_weights,
     pair_features,
+    usable_groups,
 )
 from backend.identification.synthetic import (
     random_dataset,
@@ -111,6 +114,79 @@ def test_a_stacked_block_overlaps_its_support() -> None:
     assert psi[1 - top, top, 2] > 0.5
 
 
+def _plane_environment(xy: list[tuple[float, float]], name: str = "plane") -> Environment:
+    """Blocks at table-plane centroids ``xy`` (metres), with 2D features that follow them."""
+    xy_array = np.asarray(xy, dtype=float)
+    rng = np.random.default_rng(0)
+    base = random_environment(rng, len(xy), name)
+    names = (*base.feature_names, "centroid_x", "centroid_y")
+    return Environment(name, base.object_ids, np.column_stack([base.features, xy_array]), names)
+
+
+def _with_plane_centroids(env: Environment) -> Environment:
+    """``env`` with table-plane centroids seen by a camera from the front: image x to the right
+    is +x, image y downwards is towards the camera (-y); 0.6 m across the image."""
+    cx, cy = 0.6 * (env.column("x") - 0.5), 0.6 * (0.5 - env.column("y"))
+    names = (*env.feature_names, "centroid_x", "centroid_y")
+    features = np.column_stack([env.features, cx, cy])
+    return Environment(env.name, env.object_ids, features, names, env.category)
+
+
+def test_table_plane_groups_on_a_hand_built_environment() -> None:
+    # a at the origin, b 10 cm to its right, c 30 cm behind it (+y is away from the camera).
+    env = _plane_environment([(0.0, 0.0), (0.10, 0.0), (0.0, 0.30)])
+    psi = pair_features(env, ["offset_3d", "alignment_3d", "distance_3d"])
+    assert psi.shape == (3, 3, 5)
+    a, b, c = 0, 1, 2
+    np.testing.assert_allclose(psi[b, a, :2], [np.tanh(0.10 / PLANE_OFFSET_SCALE), 0.0])
+    np.testing.assert_allclose(psi[a, b, :2], -psi[b, a, :2])
+    np.testing.assert_allclose(psi[c, a, :2], [0.0, np.tanh(0.30 / PLANE_OFFSET_SCALE)])
+    assert psi[b, a, 2] == pytest.approx(1.0)  # side by side along x
+    assert psi[c, a, 2] == pytest.approx(-1.0)  # one behind the other
+    assert psi[b, a, 3] == pytest.approx(np.exp(-((0.10 / PLANE_RANGE) ** 2)))
+    assert psi[c, a, 3] < psi[b, a, 3]  # farther, less within reach
+    # a's nearest block is b: as near as that is 1, c three times farther is not near at all.
+    assert psi[a, b, 4] == pytest.approx(1.0)
+    assert psi[a, c, 4] == pytest.approx(np.exp(-4.0 / 0.25))
+    assert psi[c, a, 4] == pytest.approx(1.0)  # c's nearest block is a
+    np.testing.assert_allclose(
+        np.diagonal(psi[:, :, 2:4], axis1=0, axis2=1), [[0.0] * 3, [1.0] * 3]
+    )
+
+
+def test_table_plane_groups_are_metric_and_translation_invariant() -> None:
+    xy = [(0.0, 0.0), (0.10, 0.0), (0.0, 0.30), (-0.04, 0.12)]
+    psi = pair_features(_plane_environment(xy), ["offset_3d", "alignment_3d", "distance_3d"])
+    moved = pair_features(
+        _plane_environment([(x + 0.2, y - 0.1) for x, y in xy]),
+        ["offset_3d", "alignment_3d", "distance_3d"],
+    )
+    np.testing.assert_allclose(moved, psi, atol=1e-12)
+    # Twice as far apart: the directions and the nearest-neighbour ratio stay, the offsets
+    # grow towards saturation and fewer landmarks are within reach.
+    doubled = pair_features(
+        _plane_environment([(2 * x, 2 * y) for x, y in xy]),
+        ["offset_3d", "alignment_3d", "distance_3d"],
+    )
+    off = ~np.eye(4, dtype=bool)
+    np.testing.assert_allclose(doubled[:, :, 2], psi[:, :, 2])
+    np.testing.assert_allclose(doubled[:, :, 4], psi[:, :, 4])
+    assert np.all(np.abs(doubled[off][:, :2]) >= np.abs(psi[off][:, :2]) - 1e-12)
+    assert np.all(doubled[off][:, 3] < psi[off][:, 3])
+
+
+def test_table_plane_groups_stand_in_for_the_2d_ones_only_on_3d_data() -> None:
+    groups = load_lexicon().relations["left_of"]
+    flat = random_environment(np.random.default_rng(1), 4, "flat")
+    assert usable_groups(groups, [flat]) == ("offset_2d", "distance_2d")
+    planar = _with_plane_centroids(flat)
+    assert usable_groups(groups, [planar]) == ("offset_3d", "alignment_3d", "distance_3d")
+    # One 2D-only environment among the training environments drops the 3D groups for all.
+    assert usable_groups(groups, [planar, flat]) == ("offset_2d", "distance_2d")
+    assert usable_groups(load_lexicon().relations["next_to"], [planar]) == ("distance_3d",)
+    assert usable_groups(["stack_2d", "stack_3d"], [planar]) == ("stack_2d",)
+
+
 def test_landmark_weights_exclude_the_referent() -> None:
     p = np.array([0.7, 0.2, 0.1])
     w = landmark_weights(p)
@@ -188,6 +264,28 @@ def test_relations_are_learned_with_the_expected_directions(fitted) -> None:
     assert gamma["behind"][1] < 0 < gamma["in_front_of"][1]  # dy_z (image y grows downwards)
     assert gamma["next_to"][0] < 0  # closer is better
     assert gamma["on"][0] > 0 > gamma["on"][2]  # overlapping, resting on the top face
+
+
+def test_2d_only_data_is_fitted_with_the_2d_groups(fitted) -> None:
+    assert fitted.relation_groups_["left_of"] == ("offset_2d", "distance_2d")
+    assert fitted.relation_groups_["next_to"] == ("distance_2d",)
+
+
+def test_table_plane_relations_are_learned_with_the_expected_directions(dataset) -> None:
+    planar = Dataset(
+        {n: _with_plane_centroids(e) for n, e in dataset.environments.items()},
+        dataset.identifications,
+    )
+    model = IdentificationModel().fit(planar)
+    assert model.converged_
+    assert model.relation_groups_["behind"] == ("offset_3d", "alignment_3d", "distance_3d")
+    gamma = model.relation_coef_
+    assert gamma["left_of"][0] < 0 < gamma["right_of"][0]  # dx_plane
+    assert gamma["in_front_of"][1] < 0 < gamma["behind"][1]  # dy_plane: +y away from the camera
+    # (The synthetic annotators judge directions by the offset alone, not by its alignment.)
+    assert gamma["next_to"][0] > 0  # within reach is better
+    for relation in ("left_of", "right_of", "behind", "in_front_of"):
+        assert gamma[relation][3] > 0  # within_range
 
 
 def test_the_relation_singles_out_targets_the_referent_words_cannot(fitted) -> None:
