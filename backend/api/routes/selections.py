@@ -123,7 +123,10 @@ def _rate_limit(request: Request, player_id: str) -> None:
     "/selections",
     response_model=SelectionOut,
     status_code=status.HTTP_201_CREATED,
-    responses={200: {"model": SelectionOut, "description": "a repeat of a stored client_id"}},
+    responses={
+        200: {"model": SelectionOut, "description": "a repeat of a stored client_id"},
+        422: {"description": "the body is not a SelectionCreate, or the token is too long"},
+    },
     openapi_extra={**request_body(SelectionCreate), "parameters": [PLAYER_TOKEN_HEADER]},
 )
 async def submit_selection(request: Request) -> Response:
