@@ -18,6 +18,7 @@ SIDE_RANGE = (0.03, 0.06)
 LENGTH_RANGE = (0.08, 0.12)
 MIN_GAP = 0.01
 MAX_TRIES = 2000
+POSITION_ROUNDING = 0.0005  # metres: positions are rounded to millimetres
 
 
 class GenerationError(RuntimeError):
@@ -65,7 +66,9 @@ def random_size(rng: np.random.Generator, shape: str) -> tuple[float, float, flo
 def _random_block(rng: np.random.Generator, block_id: str, ws: Workspace) -> Block:
     shape = SHAPES[rng.integers(len(SHAPES))]
     size = random_size(rng, shape)
-    radius = float(np.hypot(size[0], size[1])) / 2
+    # The footprint's corners lie within this of the centre at any yaw; rounding the centre to
+    # millimetres may move it 0.5 mm, so the range keeps that much more from the edge.
+    radius = float(np.hypot(size[0], size[1])) / 2 + POSITION_ROUNDING
     x = round(float(rng.uniform(-ws.half_x + radius, ws.half_x - radius)), 3)
     y = round(float(rng.uniform(-ws.half_y + radius, ws.half_y - radius)), 3)
     yaw = round(float(rng.uniform(0.0, 180.0)), 1)

@@ -39,3 +39,13 @@ def test_polygon_gap() -> None:
 def test_impossible_request_is_reported() -> None:
     with pytest.raises(GenerationError, match="could not place"):
         random_scene(np.random.default_rng(0), 26, gap=0.2)
+
+
+def test_rounding_positions_never_pushes_a_block_out_of_the_workspace() -> None:
+    # Seed 45 once placed a block whose rounded centre put a corner 0.2 mm past the edge.
+    for seed in range(100):
+        n = int(np.random.default_rng(seed).integers(3, 11))
+        scene = random_scene(np.random.default_rng(seed), n)
+        corners = np.vstack([b.footprint() for b in scene.blocks])
+        assert np.abs(corners[:, 0]).max() <= WORKSPACE.half_x
+        assert np.abs(corners[:, 1]).max() <= WORKSPACE.half_y
