@@ -14,7 +14,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from annotation_db.models import Description, HumanDescription, Player, Task, utcnow
-from annotation_db.queries import get_or_create_description
+from annotation_db.queries import task_for_text
 
 
 @dataclass(frozen=True)
@@ -65,21 +65,6 @@ def existing_human_description_client_ids(session: Session, client_ids: Sequence
         query = select(HumanDescription.client_id).where(HumanDescription.client_id.in_(chunk))
         found.update(session.scalars(query))
     return found
-
-
-def task_for_text(session: Session, environment_id: str, text: str) -> Task:
-    """The task of ``text`` in the environment, added (not gold) if new, in this transaction."""
-    description = get_or_create_description(session, text)
-    task = session.scalar(
-        select(Task).where(
-            Task.environment_id == environment_id, Task.description_id == description.id
-        )
-    )
-    if task is None:
-        task = Task(environment_id=environment_id, description_id=description.id, is_gold=False)
-        session.add(task)
-        session.flush()
-    return task
 
 
 def add_human_description(session: Session, new: ImportedHumanDescription) -> HumanDescription:

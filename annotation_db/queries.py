@@ -369,8 +369,8 @@ def human_description_by_client_id(session: Session, client_id: str) -> HumanDes
     return session.scalar(select(HumanDescription).where(HumanDescription.client_id == client_id))
 
 
-def _task_for(session: Session, environment_id: str, text: str) -> Task:
-    """The task of ``text`` in the environment, added (not gold) if new."""
+def task_for_text(session: Session, environment_id: str, text: str) -> Task:
+    """The task of ``text`` in the environment, added (not gold) if new, in this transaction."""
     description = get_or_create_description(session, text)
     task = session.scalar(
         select(Task).where(
@@ -396,7 +396,7 @@ def append_human_description(
         with factory() as session:
             try:
                 with session.begin():
-                    task = _task_for(session, new.environment_id, new.text)
+                    task = task_for_text(session, new.environment_id, new.text)
                     row = HumanDescription(
                         player_id=new.player_id,
                         environment_id=new.environment_id,

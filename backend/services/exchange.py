@@ -25,10 +25,15 @@ from annotation_db.description_queries import (
     add_human_description,
     existing_human_description_client_ids,
     human_description_export_rows,
-    task_for_text,
 )
 from annotation_db.models import MAX_CLIENT_ID, OUTCOMES, Selection
-from annotation_db.queries import NewSelection, add_selections, ensure_player, existing_client_ids
+from annotation_db.queries import (
+    NewSelection,
+    add_selections,
+    ensure_player,
+    existing_client_ids,
+    task_for_text,
+)
 from annotation_db.queries import export_rows as _export_rows
 from annotation_db.session import transaction
 from backend.identification.lexicon import Lexicon, StructuredDescription, load_lexicon
