@@ -81,8 +81,11 @@ def _disagreements(session: Session, catalog: Catalog, registry: ModelRegistry) 
     for task_id, ts in targets.items():
         task = catalog.tasks[task_id]
         env = catalog.environments[task.environment_id].environment
+        model_p = served.proba_if_readable(env, task.symbols)
+        if model_p is None:  # a task this model cannot read has no disagreement to rank by
+            continue
         p = np.mean(ts, axis=0)
-        q = np.clip(served.model.predict_proba(env, task.symbols), 1e-12, None)
+        q = np.clip(model_p, 1e-12, None)
         scores[task_id] = float(np.sum(p * np.log(p / q)))
     return scores
 

@@ -13,10 +13,13 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
 from sqlalchemy.orm import Session, sessionmaker
 
 from annotation_db.models import ModelVersion
 from annotation_db.queries import active_model_version, active_version_name, all_model_versions
+from backend.identification.environment import Environment, InvalidEnvironmentError
+from backend.identification.lexicon import DescriptionError
 from backend.identification.model import IdentificationModel, ModelFileError
 
 log = logging.getLogger(__name__)
@@ -47,6 +50,16 @@ class ServedModel:
             if len(self._parsed) < MAX_PARSED:
                 self._parsed[description] = symbols
         return symbols
+
+    def proba_if_readable(
+        self, environment: Environment, symbols: Sequence[str]
+    ) -> np.ndarray | None:
+        """P(o | symbols), or None when this model cannot read them there (a relation it has no
+        parameters for, or features the environment lacks): stored tasks outlive models."""
+        try:
+            return self.model.predict_proba(environment, symbols)
+        except (DescriptionError, InvalidEnvironmentError):
+            return None
 
 
 class ModelRegistry:

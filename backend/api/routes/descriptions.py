@@ -161,7 +161,9 @@ def model_reading(
     served = services.registry.current
     if served is None:
         return None
-    p = served.model.predict_proba(info.environment, symbols)
+    p = served.proba_if_readable(info.environment, symbols)
+    if p is None:
+        return None
     best = int(np.argmax(p))
     return {"object_id": info.object_ids[best], "probability": float(p[best])}
 

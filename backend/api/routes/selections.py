@@ -34,8 +34,8 @@ def _model_guess(services: Services, task: TaskInfo, cache: GuessCache) -> bytes
     guess = cache.get(key)
     if guess is None:
         env = services.catalog.environments[task.environment_id].environment
-        p = served.model.predict_proba(env, task.symbols)
-        guess = encode(
+        p = served.proba_if_readable(env, task.symbols)
+        guess = b"null" if p is None else encode(
             {
                 "object_id": env.object_ids[int(np.argmax(p))],
                 "probabilities": dict(zip(env.object_ids, p.tolist(), strict=True)),

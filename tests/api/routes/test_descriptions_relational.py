@@ -242,3 +242,24 @@ def test_the_admin_table_lists_a_relational_human_description(
     assert [(r["description"], r["selections"], r["correct"]) for r in human] == [
         ("yellow left_of green", 1, 1)
     ]
+
+
+def test_a_relational_task_stays_answerable_after_a_plain_model_takes_over(
+    client: TestClient,
+    player: dict[str, str],
+    services: Services,
+    relational_model: IdentificationModel,
+) -> None:
+    task = describe_task(client, player)
+    made = post(client, player, task, ["on", "green"]).json()
+    serve_fitted(services, relational=False)  # e.g. a retrain on plain data only
+    reader = {"X-Player-Token": client.post("/api/players", json={}).json()["token"]}
+    answer = {"task_id": made["task_id"], "outcome": "selected",
+              "selected": [task["target"]["id"]], "client_id": str(uuid.uuid4())}
+    first = client.post("/api/selections", headers=reader, json=answer)
+    assert first.status_code == 201
+    assert first.json()["model_guess"] is None  # the plain model cannot read 'on'
+    assert client.post("/api/selections", headers=reader, json=answer).status_code == 200
+    # Ranking tasks by the model's disagreement skips the task instead of failing.
+    assert client.get("/api/tasks/next", headers=reader).status_code == 200
+    assert client.get("/api/tasks/next", headers=player).status_code == 200
