@@ -362,12 +362,14 @@ def relational_candidates(
     landmark_threshold: float = DEFAULT_THRESHOLD,
     scores: np.ndarray | None = None,
 ) -> RelationalCandidates:
-    """Every relational candidate of at most ``max_symbols`` words over the model's relations,
+    """Every relational candidate of at most ``max_symbols`` words over the model's relations
+    that ``environment`` can be read with (:meth:`IdentificationModel.readable_relations`),
     with log P(o | D; E), all at once: each landmark set's distribution and expected relation
     features are computed once per relation. A landmark set is kept only when it singles out one
     object for the model (its best object has P >= ``landmark_threshold``). ``scores`` are the
     :func:`symbol_scores`, if already computed."""
-    layout = relational_layout(model.lexicon_.symbols, tuple(model.relation_coef_), max_symbols)
+    relations = model.readable_relations(environment)
+    layout = relational_layout(model.lexicon_.symbols, relations, max_symbols)
     scores = symbol_scores(model, environment) if scores is None else scores
     lm_scores = scores @ layout.landmarks.membership.T
     p_lm = np.exp(lm_scores - logsumexp(lm_scores, axis=0, keepdims=True))  # (n, n_landmarks)
@@ -395,13 +397,14 @@ def _relation_terms(
     n = environment.n_objects
     if n < 2 or not relations:
         return np.zeros((len(relations), *p_landmark.shape))
-    groups = {g for r in relations for g in model.relation_groups_[r]}
+    parameters = [model.relation_parameters(environment, r) for r in relations]
+    groups = {g for gs, _ in parameters for g in gs}
     psi_of = {g: PAIR_GROUPS[g].compute(environment) for g in sorted(groups)}
     rest = np.maximum(1.0 - p_landmark, 1e-12)  # sum_{l != o} P_j(l), since P_j sums to one
     out = np.empty((len(relations), *p_landmark.shape))
-    for k, relation in enumerate(relations):
-        psi = np.concatenate([psi_of[g] for g in model.relation_groups_[relation]], axis=-1)
-        weighted = psi @ model.relation_coef_[relation]  # (n, n)
+    for k, (relation_groups, gamma) in enumerate(parameters):
+        psi = np.concatenate([psi_of[g] for g in relation_groups], axis=-1)
+        weighted = psi @ gamma  # (n, n)
         np.fill_diagonal(weighted, 0.0)
         # term[o, j] = sum_{l != o} P_j(l) psi[o, l] / sum_{l != o} P_j(l), all j at once.
         out[k] = (weighted @ p_landmark) / rest

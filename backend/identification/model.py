@@ -59,12 +59,16 @@ from backend.identification.relations import (
     RelationLayout,
     compile_relational,
     expected_pair_features,
+    fallback_groups,
+    missing_columns,
     pair_features,
     usable_groups,
 )
 
 MODEL_FORMAT = "deixis.identification-model"
 MODEL_FORMAT_VERSION = 1
+#: Checksummed content keys that only some model files have (relations, the 2D fallback).
+_OPTIONAL_CONTENT = ("lexicon_relations", "relations", "relation_fallback")
 ASSOCIATIONS = ("manual", "full")
 SOLVERS = ("newton", "bfgs", "lbfgs")
 DEFAULT_MAX_ITER = {"newton": 100, "bfgs": 5000, "lbfgs": 5000}
@@ -101,6 +105,8 @@ class FeatureLayout:
     symbol_offset: np.ndarray  # (n_symbols + 1,) start of each symbol's parameters
     #: relation parameters, after the unary ones (None: the model has no relations)
     relation_layout: RelationLayout | None = None
+    #: the 2D fallback of the relations whose 3D groups replaced 2D ones (None: no such relation)
+    fallback_layout: RelationLayout | None = None
 
     @classmethod
     def build(cls, symbols: Sequence[str], symbol_groups: Sequence[Sequence[str]]) -> FeatureLayout:
@@ -213,6 +219,8 @@ class Design:
     relational: RelationalPart | None = None
     #: per pair: (relation, sorted landmark symbols), or None for a plain description
     pair_relation: list[tuple[str, tuple[str, ...]] | None] | None = None
+    #: the relational pairs under the layout's ``fallback_layout`` (None without one)
+    fallback: RelationalPart | None = None
 
     @property
     def n_pairs(self) -> int:
@@ -248,18 +256,21 @@ class Design:
             pair_environment=self.pair_environment[pairs],
             pair_description=[self.pair_description[i] for i in pairs],
             environment_names=self.environment_names,
-            relational=self._relational_subset(pairs),
+            relational=self._relational_subset(self.relational, pairs),
             pair_relation=(
                 [self.pair_relation[i] for i in pairs] if self.pair_relation is not None else None
             ),
+            fallback=self._relational_subset(self.fallback, pairs),
         )
 
-    def _relational_subset(self, pairs: np.ndarray) -> RelationalPart | None:
-        if self.relational is None:
+    def _relational_subset(
+        self, part: RelationalPart | None, pairs: np.ndarray
+    ) -> RelationalPart | None:
+        if part is None:
             return None
         mask = np.zeros(self.n_pairs, dtype=bool)
         mask[pairs] = True
-        return self.relational.subset(mask)
+        return part.subset(mask)
 
 
 _ANSWER = operator.attrgetter("environment", "description", "selected")
@@ -372,6 +383,7 @@ def compile_design(
         environment_names=env_names,
         relational=_relational_part(layout, envs, answers, symbol_index),
         pair_relation=answers.pair_relation,
+        fallback=_fallback_part(layout, envs, answers, symbol_index),
     )
 
 
@@ -393,14 +405,44 @@ def _relational_part(
             "build it with IdentificationModel.layout_for(dataset)"
         )
 
+    return compile_relational(
+        envs,
+        answers.pair_environment,
+        answers.pair_relation,
+        rl,
+        _landmark_phi(layout, envs, symbol_index),
+    )
+
+
+def _fallback_part(
+    layout: FeatureLayout,
+    envs: list[Environment],
+    answers: _Answers,
+    symbol_index: dict[str, int],
+) -> RelationalPart | None:
+    """The relational pairs of the relations with a 2D fallback, under the fallback groups."""
+    fl = layout.fallback_layout
+    if fl is None:
+        return None
+    pair_relation = [
+        r if r is not None and r[0] in fl.relations else None for r in answers.pair_relation
+    ]
+    return compile_relational(
+        envs, answers.pair_environment, pair_relation, fl, _landmark_phi(layout, envs, symbol_index)
+    )
+
+
+def _landmark_phi(
+    layout: FeatureLayout, envs: list[Environment], symbol_index: dict[str, int]
+) -> Any:
+    """The unary design rows of (environment, landmark description) pairs."""
+
     def landmark_phi(env_index: np.ndarray, landmarks: list[tuple[str, ...]]) -> sp.csr_matrix:
         n = np.array([envs[e].n_objects for e in env_index], dtype=np.int64)
         start = np.concatenate([[0], np.cumsum(n)]).astype(np.int64)
         return _design_matrix(layout, envs, env_index, landmarks, start, symbol_index)
 
-    return compile_relational(
-        envs, answers.pair_environment, answers.pair_relation, rl, landmark_phi
-    )
+    return landmark_phi
 
 
 def _summed_targets(
@@ -473,13 +515,19 @@ class Objective:
     """Mean KL loss, gradient and Hessian of a :class:`Design` (plus L2), fully vectorised."""
 
     def __init__(
-        self, design: Design, l2: float = 0.0, landmark_beta: np.ndarray | None = None
+        self,
+        design: Design,
+        l2: float = 0.0,
+        landmark_beta: np.ndarray | None = None,
+        offset: np.ndarray | None = None,
     ) -> None:
         """``landmark_beta`` freezes the landmark distributions of relational pairs at those
         unary parameters (the relation columns become fixed features, so loss, gradient and
         Hessian are exact); without it a relational design is scored with the landmark of the
-        parameters given (prediction only: :meth:`log_q` and :meth:`loss`)."""
+        parameters given (prediction only: :meth:`log_q` and :meth:`loss`). ``offset`` is a
+        fixed score per row added to ``phi @ beta`` (the frozen unary part of a fallback fit)."""
         self.n_unary = design.phi.shape[1]
+        self._offset = offset
         self._live_relations = design.relational is not None and landmark_beta is None
         if design.relational is not None and landmark_beta is not None:
             design = dataclasses.replace(design, phi=self._with_relations(design, landmark_beta))
@@ -515,6 +563,8 @@ class Objective:
         # Relation parameters beyond the design's columns have no effect on pairs that use no
         # relation (e.g. a held-out fold without relational descriptions).
         scores = phi @ beta[: phi.shape[1]]
+        if self._offset is not None:
+            scores = scores + self._offset
         if scores.size == 0:
             return scores
         shifted = scores - np.maximum.reduceat(scores, self._starts)[d.row_pair]
@@ -835,7 +885,12 @@ class IdentificationModel:
             )
             groups = [available] * len(lexicon.symbols)
         layout = FeatureLayout.build(lexicon.symbols, groups)
-        return dataclasses.replace(layout, relation_layout=_relation_layout(lexicon, dataset))
+        relation_layout = _relation_layout(lexicon, dataset)
+        return dataclasses.replace(
+            layout,
+            relation_layout=relation_layout,
+            fallback_layout=_fallback_layout(lexicon, dataset, relation_layout),
+        )
 
     # -- fitting
 
@@ -869,7 +924,8 @@ class IdentificationModel:
             result = self._fit_relations(design, result, max_iter)
         elif layout.relation_layout is not None:
             result.beta = np.concatenate([result.beta, np.zeros(layout.relation_layout.n_params)])
-        self._set_fitted(layout, lexicon, result.beta)
+        fallback = self._fit_fallback(design, layout, result, max_iter)
+        self._set_fitted(layout, lexicon, result.beta, fallback)
         self.n_iter_ = result.n_iter
         self.converged_ = result.converged
         self.solver_message_ = result.message
@@ -906,7 +962,47 @@ class IdentificationModel:
         result.loss = Objective(design, self.l2).loss(result.beta)
         return result
 
-    def _set_fitted(self, layout: FeatureLayout, lexicon: Lexicon, beta: np.ndarray) -> None:
+    def _fit_fallback(
+        self, design: Design, layout: FeatureLayout, result: FitResult, max_iter: int
+    ) -> np.ndarray | None:
+        """gamma of the 2D fallback groups (None without a fallback layout).
+
+        The unary parameters and so the landmark distributions stay at the fitted ones: the
+        fallback is the model's own objective minimised over the fallback gamma alone (one
+        convex problem, no fixed-point rounds). ``result`` is marked unconverged if it fails.
+        """
+        fl = layout.fallback_layout
+        if fl is None:
+            return None
+        if design.fallback is None:  # e.g. a fold without those relations: like the primary
+            return np.zeros(fl.n_params)
+        n_unary = design.phi.shape[1]
+        beta = result.beta[:n_unary]
+        mask = np.zeros(design.n_pairs, dtype=bool)
+        mask[design.fallback.rel_pair] = True
+        sub = design.subset(mask)
+        assert sub.fallback is not None
+        block = sub.fallback.block(beta, sub.pair_start, sub.phi.shape[0])
+        # The same l2 as the full objective: (1/N) sum KL + l2/2 |theta|^2 over gamma alone.
+        l2 = self.l2 * design.n_identifications / max(sub.n_identifications, 1)
+        objective = Objective(
+            dataclasses.replace(sub, phi=block, relational=None, fallback=None),
+            l2,
+            offset=sub.phi @ beta,
+        )
+        fitted = solve(objective, self.solver, self.tol, max_iter)
+        if not fitted.converged:
+            result.converged = False
+            result.message += f"; 2D fallback: {fitted.message}"
+        return fitted.beta
+
+    def _set_fitted(
+        self,
+        layout: FeatureLayout,
+        lexicon: Lexicon,
+        beta: np.ndarray,
+        fallback: np.ndarray | None = None,
+    ) -> None:
         self.layout_ = layout
         # The model reads the relations it has parameters for: any other relation word is an
         # unknown symbol (a clear 422 at the API), not a silent no-op.
@@ -925,6 +1021,15 @@ class IdentificationModel:
         )
         self.relation_groups_ = (
             dict(zip(rl.relations, rl.groups, strict=True)) if rl is not None else {}
+        )
+        fl = layout.fallback_layout
+        self.relation_fallback_: dict[str, tuple[tuple[str, ...], np.ndarray]] = (
+            {
+                r: (fl.groups[i], np.asarray(fallback[fl.offset[i] : fl.offset[i + 1]]))
+                for i, r in enumerate(fl.relations)
+            }
+            if fl is not None and fallback is not None
+            else {}
         )
         self._weights = layout.weight_matrix(self.coef_[: layout.n_params])
         self._symbol_column = {s: i for i, s in enumerate(layout.symbols)}
@@ -990,10 +1095,17 @@ class IdentificationModel:
             )
         return scores
 
-    def _relation_scores(
-        self, environment: Environment, relation: str, landmark: Sequence[str]
-    ) -> np.ndarray:
-        """psibar_r(o)^T gamma_r for every object."""
+    def relation_parameters(
+        self, environment: Environment, relation: str
+    ) -> tuple[tuple[str, ...], np.ndarray]:
+        """The pairwise groups and gamma with which ``relation`` is read on ``environment``: the
+        fitted ones, or the 2D fallback (:attr:`relation_fallback_`) when the environment lacks
+        their raw columns and has the fallback's.
+
+        Raises :class:`DescriptionError` for a relation without parameters and
+        :class:`InvalidEnvironmentError` when neither set of groups can be computed.
+        """
+        self._check_fitted()
         gamma = self.relation_coef_.get(relation)
         if gamma is None:
             trained = ", ".join(self.relation_coef_) or "none"
@@ -1002,14 +1114,35 @@ class IdentificationModel:
                 f"{trained}); train it on identifications of descriptions that use it"
             )
         groups = self.relation_groups_[relation]
-        missing = sorted(
-            {r for g in groups for r in PAIR_GROUPS[g].requires if not environment.has(r)}
+        missing = missing_columns(environment, groups)
+        if not missing:
+            return groups, gamma
+        fallback = self.relation_fallback_.get(relation)
+        if fallback is not None and not missing_columns(environment, fallback[0]):
+            return fallback
+        raise InvalidEnvironmentError(
+            f"{environment.name}: lacks the raw features {', '.join(missing)} that the "
+            f"relation {relation!r} uses; present: {', '.join(environment.feature_names)}"
         )
-        if missing:
-            raise InvalidEnvironmentError(
-                f"{environment.name}: lacks the raw features {', '.join(missing)} that the "
-                f"relation {relation!r} uses; present: {', '.join(environment.feature_names)}"
+
+    def readable_relations(self, environment: Environment) -> tuple[str, ...]:
+        """The model's relations that :meth:`relation_parameters` can read on ``environment``."""
+        self._check_fitted()
+        return tuple(
+            r
+            for r in self.relation_coef_
+            if not missing_columns(environment, self.relation_groups_[r])
+            or (
+                r in self.relation_fallback_
+                and not missing_columns(environment, self.relation_fallback_[r][0])
             )
+        )
+
+    def _relation_scores(
+        self, environment: Environment, relation: str, landmark: Sequence[str]
+    ) -> np.ndarray:
+        """psibar_r(o)^T gamma_r for every object."""
+        groups, gamma = self.relation_parameters(environment, relation)
         lm_scores = self.environment_features(environment) @ self._symbols_weights(landmark)
         p_landmark = np.exp(lm_scores - lm_scores.max())
         p_landmark /= p_landmark.sum()
@@ -1073,6 +1206,14 @@ class IdentificationModel:
                 }
                 for r, c in self.relation_coef_.items()
             }
+        # Only models with a 2D fallback carry it, so other models keep their checksum.
+        if self.relation_fallback_:
+            fl = self.layout_.fallback_layout
+            fallback_maps = fl.feature_maps() if fl is not None else {}
+            content["relation_fallback"] = {
+                r: {"groups": list(g), "feature_maps": fallback_maps[r], "coef": c.tolist()}
+                for r, (g, c) in self.relation_fallback_.items()
+            }
         return content
 
     def to_dict(self) -> dict[str, Any]:
@@ -1120,7 +1261,7 @@ class IdentificationModel:
         ]
         _require(not missing, f"model file lacks {', '.join(missing)}")
         content = {k: data[k] for k in ("lexicon", "symbol_groups", "feature_maps", "coef")}
-        content.update({k: data[k] for k in ("lexicon_relations", "relations") if k in data})
+        content.update({k: data[k] for k in _OPTIONAL_CONTENT if k in data})
         _require(
             _content_hash(content) == data["checksum"],
             "model file is corrupted: its checksum does not match its parameters; "
@@ -1162,10 +1303,14 @@ class IdentificationModel:
             "coef has the wrong size or non-finite values",
         )
         layout, gamma = _relations_from_content(content.get("relations"), lexicon, layout)
+        fallback_layout, fallback = _fallback_from_content(
+            content.get("relation_fallback"), layout.relation_layout
+        )
+        layout = dataclasses.replace(layout, fallback_layout=fallback_layout)
         beta = np.concatenate([beta, gamma])
         hyper = data.get("hyperparameters", {})
         model = cls(lexicon=lexicon, **{k: hyper[k] for k in cls().get_params() if k in hyper})
-        model._set_fitted(layout, lexicon, beta)
+        model._set_fitted(layout, lexicon, beta, fallback)
         training = data.get("training") or {}
         for key, attr in (
             ("n_identifications", "n_identifications_"),
@@ -1235,6 +1380,19 @@ def _relation_layout(lexicon: Lexicon, dataset: Dataset) -> RelationLayout | Non
     return RelationLayout(tuple(used), tuple(groups))
 
 
+def _fallback_layout(
+    lexicon: Lexicon, dataset: Dataset, relation_layout: RelationLayout | None
+) -> RelationLayout | None:
+    """The 2D fallback groups of the relations whose 3D groups replaced 2D ones on ``dataset``
+    (None if there is no such relation)."""
+    if relation_layout is None:
+        return None
+    envs = list(dataset.environments.values())
+    fallback = {r: fallback_groups(lexicon.relations[r], envs) for r in relation_layout.relations}
+    names = tuple(r for r, g in fallback.items() if g)
+    return RelationLayout(names, tuple(fallback[r] for r in names)) if names else None
+
+
 def _relations_from_content(
     relations: Any, lexicon: Lexicon, layout: FeatureLayout
 ) -> tuple[FeatureLayout, np.ndarray]:
@@ -1244,25 +1402,53 @@ def _relations_from_content(
     _require(isinstance(relations, dict), "relations must be an object")
     names = tuple(relations)
     _require(all(r in lexicon.relations for r in names), "model relations are not in its lexicon")
+    rl, gamma = _stored_relation_parameters(relations, "relations")
+    return dataclasses.replace(layout, relation_layout=rl), gamma
+
+
+def _fallback_from_content(
+    fallback: Any, relation_layout: RelationLayout | None
+) -> tuple[RelationLayout | None, np.ndarray | None]:
+    """The 2D fallback stored in a model file (None for files without one)."""
+    if not fallback:
+        return None, None
+    _require(isinstance(fallback, dict), "relation_fallback must be an object")
+    trained = relation_layout.relations if relation_layout is not None else ()
+    _require(
+        all(r in trained for r in fallback),
+        "relation_fallback names relations the model has no parameters for",
+    )
+    return _stored_relation_parameters(fallback, "relation_fallback")
+
+
+def _stored_relation_parameters(
+    relations: dict[str, Any], key: str
+) -> tuple[RelationLayout, np.ndarray]:
+    """The layout and gamma of a model file's ``key`` ({relation: groups, feature_maps, coef})."""
+    names = tuple(relations)
+    _require(
+        all(isinstance(relations[r], dict) for r in names),
+        f"{key}: each relation must map to an object with groups, feature_maps and coef",
+    )
     groups = tuple(tuple(relations[r]["groups"]) for r in names)
     _require(
         all(g in PAIR_GROUPS for gs in groups for g in gs),
-        "model uses pairwise feature groups unknown to this version",
+        f"{key}: model uses pairwise feature groups unknown to this version",
     )
     rl = RelationLayout(names, groups)
     maps = rl.feature_maps()
     _require(
         all(maps[r] == relations[r]["feature_maps"] for r in names),
-        "model's relation feature maps differ from this version's; retrain the model",
+        f"{key}: model's relation feature maps differ from this version's; retrain the model",
     )
     gamma = np.concatenate(
         [np.asarray(relations[r]["coef"], dtype=np.float64).ravel() for r in names]
     )
     _require(
         gamma.size == rl.n_params and bool(np.all(np.isfinite(gamma))),
-        "relation coef has the wrong size or non-finite values",
+        f"{key}: relation coef has the wrong size or non-finite values",
     )
-    return dataclasses.replace(layout, relation_layout=rl), gamma
+    return rl, gamma
 
 
 def _require(condition: bool, message: str) -> None:

@@ -35,7 +35,8 @@ is as much "left of" as one 30 cm to the left); ``distance_3d`` says whether the
 within reach (0.2 m) and whether it is about as near as the referent's nearest neighbour
 (nearest_o, the distance to the closest other object, at least 1 cm). On data with 3D features
 they replace ``offset_2d`` and ``distance_2d`` (:attr:`PairGroup.replaces`); on 2D-only data
-they are dropped and the 2D groups are used.
+they are dropped and the 2D groups are used. A model fitted on 3D data also keeps a fit of the
+2D groups (:func:`fallback_groups`) for environments without the 3D columns.
 """
 
 from __future__ import annotations
@@ -201,14 +202,34 @@ PAIR_GROUPS: dict[str, PairGroup] = {
 }
 
 
+def _with_columns(groups: Sequence[str], envs: Sequence[Environment]) -> list[str]:
+    """The groups among ``groups`` whose raw columns every environment in ``envs`` has."""
+    return [g for g in groups if all(all(e.has(r) for r in PAIR_GROUPS[g].requires) for e in envs)]
+
+
 def usable_groups(groups: Sequence[str], envs: Sequence[Environment]) -> tuple[str, ...]:
     """The groups among ``groups`` whose raw columns every environment in ``envs`` has, less
     those that another usable group of ``groups`` replaces."""
-    usable = [
-        g for g in groups if all(all(e.has(r) for r in PAIR_GROUPS[g].requires) for e in envs)
-    ]
+    usable = _with_columns(groups, envs)
     replaced = {r for g in usable for r in PAIR_GROUPS[g].replaces}
     return tuple(g for g in usable if g not in replaced)
+
+
+def fallback_groups(groups: Sequence[str], envs: Sequence[Environment]) -> tuple[str, ...]:
+    """The groups a relation listing ``groups`` falls back to on an environment that lacks the
+    columns of the groups that replaced others on ``envs`` (e.g. the 2D groups of ``left_of``
+    for an image without depth); () when no group was replaced."""
+    present = _with_columns(groups, envs)
+    replacing = [g for g in present if set(PAIR_GROUPS[g].replaces) & set(present)]
+    lacking = {r for g in replacing for r in PAIR_GROUPS[g].requires}
+    kept = [g for g in groups if not lacking & set(PAIR_GROUPS[g].requires)]
+    fallback = usable_groups(kept, envs) if replacing else ()
+    return fallback if fallback != usable_groups(groups, envs) else ()
+
+
+def missing_columns(env: Environment, groups: Sequence[str]) -> list[str]:
+    """The raw columns that ``groups`` need and ``env`` lacks, sorted."""
+    return sorted({r for g in groups for r in PAIR_GROUPS[g].requires if not env.has(r)})
 
 
 def pair_features(env: Environment, groups: Sequence[str]) -> np.ndarray:

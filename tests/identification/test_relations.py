@@ -3,12 +3,18 @@
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 
 import numpy as np
 import pytest
 
 from backend.identification.dataset import Dataset
-from backend.identification.environment import Environment
+from backend.identification.environment import (
+    RAW_2D_FEATURES,
+    Environment,
+    InvalidEnvironmentError,
+)
 from backend.identification.evaluation import cross_validate
 from backend.identification.lexicon import (
     DescriptionError,
@@ -18,11 +24,17 @@ from backend.identification.lexicon import (
     lexicon_from_mapping,
     load_lexicon,
 )
-from backend.identification.model import IdentificationModel, Objective, compile_design
+from backend.identification.model import (
+    IdentificationModel,
+    ModelFileError,
+    Objective,
+    compile_design,
+)
 from backend.identification.relations import (
     PLANE_OFFSET_SCALE,
     PLANE_RANGE,
     expected_pair_features,
+    fallback_groups,
     landmark_weights,
     pair_features,
     usable_groups,
@@ -408,3 +420,162 @@ def test_describe_proposes_a_relational_description_only_when_it_is_shorter(fitt
                 shorter = singles_out(log_p, t, 0.5) & (plain.lengths <= len(first.symbols))
                 assert not shorter.any()
     assert relational_first >= 3
+
+
+# ----------------------------------------------------------------------------- the 2D fallback
+
+SIDE_BY_SIDE = ("next_to", "left_of", "right_of", "behind", "in_front_of")
+#: The checksummed keys of a relational model file written before the 2D fallback.
+CONTENT_KEYS = (
+    "lexicon",
+    "symbol_groups",
+    "feature_maps",
+    "coef",
+    "lexicon_relations",
+    "relations",
+)
+
+
+def _planar(dataset: Dataset) -> Dataset:
+    return Dataset(
+        {n: _with_plane_centroids(e) for n, e in dataset.environments.items()},
+        dataset.identifications,
+    )
+
+
+def _without_3d(env: Environment) -> Environment:
+    """``env`` with only its 2D raw features, as an image without depth gives them."""
+    keep = [env.feature_names.index(c) for c in RAW_2D_FEATURES]
+    return Environment(env.name, env.object_ids, env.features[:, keep], RAW_2D_FEATURES)
+
+
+@pytest.fixture(scope="module")
+def seed_model(seed_data_dir) -> IdentificationModel:
+    from sim.seed import load_seed_dataset
+
+    return IdentificationModel().fit(load_seed_dataset(seed_data_dir, progress=False))
+
+
+@pytest.fixture(scope="module")
+def seed_r1(seed_data_dir) -> Environment:
+    from sim.seed import load_seed_dataset
+
+    return load_seed_dataset(seed_data_dir, progress=False).environments["r1"]
+
+
+def test_fallback_groups_are_the_2d_groups_of_relations_whose_3d_groups_replaced_them() -> None:
+    flat = [_plane_environment([(0.0, 0.0), (0.1, 0.0)])]
+    image_only = [random_environment(np.random.default_rng(0), 3, "image")]
+    side = ("offset_3d", "alignment_3d", "distance_3d", "offset_2d", "distance_2d")
+    assert fallback_groups(side, flat) == ("offset_2d", "distance_2d")
+    assert fallback_groups(("distance_3d", "distance_2d"), flat) == ("distance_2d",)
+    # Nothing replaced: on 2D data the 2D groups are the model's own; `on` replaces nothing.
+    assert fallback_groups(side, image_only) == ()
+    assert fallback_groups(("stack_2d", "stack_3d"), flat) == ()
+    assert fallback_groups(("offset_3d",), flat) == ()  # no 2D group to fall back to
+
+
+def test_a_3d_model_reads_side_by_side_relations_without_depth_with_its_fallback(
+    seed_model, seed_r1
+) -> None:
+    assert set(seed_model.relation_fallback_) == set(SIDE_BY_SIDE)
+    image = _without_3d(seed_r1)
+    # r1: red a, b, c, d in a row from left to right; blue e behind c.
+    for text, expected in (("red left_of blue", "b"), ("red right_of blue", "d")):
+        p = seed_model.predict_proba(image, text)
+        assert image.object_ids[int(np.argmax(p))] == expected and p.max() > 0.5
+    groups, gamma = seed_model.relation_parameters(image, "left_of")
+    assert groups == ("offset_2d", "distance_2d") and gamma[0] < 0  # dx_z: to the left
+    assert seed_model.relation_parameters(seed_r1, "left_of")[0][0] == "offset_3d"
+    parts = seed_model.explain(image, "red left_of blue")
+    scores = parts["red"] + parts["left_of"]
+    np.testing.assert_allclose(
+        np.exp(scores - scores.max()) / np.exp(scores - scores.max()).sum(),
+        seed_model.predict_proba(image, "red left_of blue"),
+    )
+    # `on` has no fallback (it reads stack_3d): the clear error stays.
+    with pytest.raises(InvalidEnvironmentError, match="relation 'on' uses"):
+        seed_model.predict_proba(image, "on red")
+    assert "on" not in seed_model.readable_relations(image)
+
+
+def test_describe_reads_the_relations_through_the_fallback(seed_model, seed_r1) -> None:
+    from backend.identification.describe import describe, relational_candidates
+
+    image = _without_3d(seed_r1)
+    candidates = relational_candidates(seed_model, image)
+    relations = {candidates.parts_of(i)[1] for i in range(candidates.size)}
+    assert relations == set(SIDE_BY_SIDE)  # no `on`: the image cannot be read with it
+    for i in range(0, candidates.size, max(1, candidates.size // 40)):
+        words = candidates.symbols_of(i)
+        np.testing.assert_allclose(
+            np.exp(candidates.log_proba[:, i]), seed_model.predict_proba(image, words), atol=1e-9
+        )
+    for target in image.object_ids:
+        for d in describe(seed_model, image, target, top_k=3):
+            p = seed_model.predict_proba(image, d.symbols)[image.object_ids.index(target)]
+            assert d.probability == pytest.approx(p, abs=1e-9)
+
+
+def test_the_fallback_minimises_the_model_objective_over_its_gamma() -> None:
+    # The fallback keeps the fitted unary parameters; its gamma must be the optimum of the
+    # same objective (same l2 and N) on the 2D version of the data, beta held fixed.
+    data = random_relational_dataset(np.random.default_rng(5), 12, relations=SIDE_BY_SIDE)
+    l2 = 0.01
+    model = IdentificationModel(l2=l2).fit(_planar(data))
+    assert model.converged_ and set(model.relation_fallback_) == set(SIDE_BY_SIDE)
+    layout = IdentificationModel(l2=l2).layout_for(data)  # 2D data: the 2D groups
+    rl = layout.relation_layout
+    assert rl is not None and rl.groups == tuple(
+        model.relation_fallback_[r][0] for r in rl.relations
+    )
+    beta = model.coef_[: layout.n_params]
+    theta = np.concatenate([beta, *(model.relation_fallback_[r][1] for r in rl.relations)])
+    objective = Objective(compile_design(data, layout, model.lexicon_), l2, landmark_beta=beta)
+    _, grad = objective.loss_grad(theta)
+    assert np.max(np.abs(grad[layout.n_params :])) < 1e-5
+    assert np.max(np.abs(grad[: layout.n_params])) > 1e-4  # beta is not this problem's optimum
+
+
+def test_the_fallback_round_trips_and_files_without_it_load_as_before(
+    seed_model, seed_r1, tmp_path
+) -> None:
+    path = tmp_path / "model.json"
+    seed_model.save(path)
+    loaded = IdentificationModel.load(path)
+    image = _without_3d(seed_r1)
+    for relation, (groups, gamma) in seed_model.relation_fallback_.items():
+        assert loaded.relation_fallback_[relation][0] == groups
+        np.testing.assert_array_equal(loaded.relation_fallback_[relation][1], gamma)
+    np.testing.assert_allclose(
+        loaded.predict_proba(image, "red left_of blue"),
+        seed_model.predict_proba(image, "red left_of blue"),
+    )
+    data = json.loads(path.read_text())
+    assert set(data["relation_fallback"]) == set(SIDE_BY_SIDE)
+    # The fallback is checksummed content.
+    tampered = json.loads(path.read_text())
+    tampered["relation_fallback"]["left_of"]["coef"][0] += 1.0
+    path.write_text(json.dumps(tampered))
+    with pytest.raises(ModelFileError, match="checksum"):
+        IdentificationModel.load(path)
+    # A file written before the fallback: the same content without the key.
+    del data["relation_fallback"]
+    content = {k: v for k, v in data.items() if k in CONTENT_KEYS}
+    data["checksum"] = hashlib.sha256(
+        json.dumps(content, sort_keys=True, separators=(",", ":")).encode()
+    ).hexdigest()
+    path.write_text(json.dumps(data))
+    old = IdentificationModel.load(path)
+    assert old.relation_fallback_ == {}
+    np.testing.assert_allclose(
+        old.predict_proba(seed_r1, "red left_of blue"),
+        seed_model.predict_proba(seed_r1, "red left_of blue"),
+    )
+    with pytest.raises(InvalidEnvironmentError, match="lacks the raw features centroid_x"):
+        old.predict_proba(image, "red left_of blue")
+
+
+def test_a_2d_model_has_no_fallback_and_keeps_its_file_content(fitted) -> None:
+    assert fitted.relation_fallback_ == {}
+    assert "relation_fallback" not in fitted.to_dict()

@@ -7,11 +7,13 @@ store. The tests run in file order on one app: the last one retrains it on human
 
 from __future__ import annotations
 
+import base64
 import shutil
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
@@ -107,13 +109,50 @@ def test_a_malformed_relational_description_is_422(client: TestClient) -> None:
     assert "needs landmark words" in response.json()["detail"]
 
 
+def _png_base64(image: np.ndarray) -> str:
+    ok, buffer = cv2.imencode(".png", image)
+    assert ok
+    return base64.b64encode(buffer.tobytes()).decode()
+
+
+def _red_blue_red_image() -> str:
+    """A BGR image (no depth) of a red, a blue and a red square in a row, left to right."""
+    image = np.full((120, 240, 3), 160, np.uint8)
+    for x, colour in ((20, (0, 0, 200)), (105, (200, 0, 0)), (190, (0, 0, 200))):
+        image[40:80, x : x + 30] = colour
+    return _png_base64(image)
+
+
+def test_an_image_without_depth_is_read_with_the_2d_fallback_of_the_relations(
+    client: TestClient, services: Services
+) -> None:
+    served = services.registry.current
+    assert served is not None and "left_of" in served.model.relation_fallback_
+    image = _red_blue_red_image()
+    for text, expected in (("red left_of blue", "o1"), ("red right_of blue", "o3")):
+        response = client.post("/identify", json={"description": text, "image": image})
+        assert response.status_code == 200, response.text
+        body = response.json()
+        assert [o["id"] for o in body["objects"]] == ["o1", "o2", "o3"]
+        probabilities = {o["id"]: o["probability"] for o in body["objects"]}
+        assert sum(probabilities.values()) == pytest.approx(1.0)
+        best, p = _best(body)
+        assert best == expected and p > 0.5
+        assert probabilities["o2"] < 0.1  # the blue landmark is not red
+    # `on` has no 2D fallback: still the clear 422.
+    response = client.post("/identify", json={"description": "red on blue", "image": image})
+    assert response.status_code == 422
+    assert "relation 'on' uses" in response.json()["detail"]
+
+
 def _answer_relational_tasks_of(client: TestClient, env_id: str, services: Services) -> int:
     """A human player answers every relational task of ``env_id`` with its intended block."""
     player = client.post("/api/players", json={"display_name": "relational tester"}).json()
     headers = {"X-Player-Token": player["token"]}
     intended = {d.text: d.intended for d in seed_descriptions()[env_id]}
     tasks = [
-        t for t in services.catalog.tasks.values()
+        t
+        for t in services.catalog.tasks.values()
         if t.environment_id == env_id and RELATIONS & set(t.symbols)
     ]
     for k, task in enumerate(tasks):
