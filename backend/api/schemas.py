@@ -216,6 +216,16 @@ class ImportResultOut(BaseModel):
     human_descriptions_skipped: int = 0
 
 
+class GeneratedTasksOut(BaseModel):
+    """What ``POST /api/admin/generated-tasks`` stored: objects described, and of their distinct
+    generated descriptions, the new tasks and those that already were tasks."""
+
+    generated: int
+    added: int
+    existing: int
+    model_version: str
+
+
 class ErrorOut(BaseModel):
     """Every error answer."""
 

@@ -1,4 +1,5 @@
-"""``/api/admin/*``: statistics, retraining, model versions, export and import (admin token)."""
+"""``/api/admin/*``: statistics, retraining, model versions, export and import, generated tasks
+(admin token)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from annotation_db.queries import all_model_versions
 from backend.api import errors
 from backend.api.deps import AdminDep, ServicesDep, SessionDep
 from backend.api.schemas import (
+    GeneratedTasksOut,
     ImportResultOut,
     ModelVersionOut,
     RetrainJobOut,
@@ -17,6 +19,7 @@ from backend.api.schemas import (
     RetrainStarted,
 )
 from backend.services.exchange import ImportFormatError, export_csv, export_jsonl, import_jsonl
+from backend.services.generated_tasks import add_generated_tasks
 from backend.services.stats import admin_stats
 
 router = APIRouter(prefix="/api/admin", tags=["admin"], dependencies=[AdminDep])
@@ -128,4 +131,24 @@ async def import_selections(request: Request, services: ServicesDep) -> ImportRe
         skipped_duplicates=result.skipped_duplicates,
         human_descriptions_imported=result.human_descriptions_imported,
         human_descriptions_skipped=result.human_descriptions_skipped,
+    )
+
+
+@router.post(
+    "/generated-tasks",
+    response_model=GeneratedTasksOut,
+    responses={409: {"description": "no model is trained yet"}},
+)
+def generated_tasks(services: ServicesDep) -> GeneratedTasksOut:
+    """Store the serving model's best description of every object as a task where its
+    environment has no task with those words yet (idempotent), so people identify them."""
+    served = services.registry.current
+    if served is None:
+        raise HTTPException(status.HTTP_409_CONFLICT, errors.NO_MODEL)
+    result = add_generated_tasks(services.factory, services.catalog, served.model)
+    return GeneratedTasksOut(
+        generated=result.generated,
+        added=result.added,
+        existing=result.existing,
+        model_version=served.version,
     )
