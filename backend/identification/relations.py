@@ -48,7 +48,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from backend.identification.environment import Environment
+from backend.identification.environment import RAW_3D_FEATURES, Environment
 
 POSITION_FLOOR = 0.02
 DISTANCE_FLOOR = 0.02
@@ -216,15 +216,18 @@ def usable_groups(groups: Sequence[str], envs: Sequence[Environment]) -> tuple[s
 
 
 def fallback_groups(groups: Sequence[str], envs: Sequence[Environment]) -> tuple[str, ...]:
-    """The groups a relation listing ``groups`` falls back to on an environment that lacks the
-    columns of the groups that replaced others on ``envs`` (e.g. the 2D groups of ``left_of``
-    for an image without depth); () when no group was replaced."""
-    present = _with_columns(groups, envs)
-    replacing = [g for g in present if set(PAIR_GROUPS[g].replaces) & set(present)]
-    lacking = {r for g in replacing for r in PAIR_GROUPS[g].requires}
-    kept = [g for g in groups if not lacking & set(PAIR_GROUPS[g].requires)]
-    fallback = usable_groups(kept, envs) if replacing else ()
-    return fallback if fallback != usable_groups(groups, envs) else ()
+    """The groups a relation listing ``groups`` falls back to on an environment without 3D
+    features (an image sent without depth): its usable groups on ``envs`` that read no 3D
+    column, e.g. the 2D groups of ``left_of`` or ``stack_2d`` of ``on``; () when its groups on
+    ``envs`` read no 3D column, or no 2D group is left."""
+    used = usable_groups(groups, envs)
+    if not any(_reads_3d(g) for g in used):
+        return ()
+    return usable_groups([g for g in groups if not _reads_3d(g)], envs)
+
+
+def _reads_3d(group: str) -> bool:
+    return bool(set(PAIR_GROUPS[group].requires) & set(RAW_3D_FEATURES))
 
 
 def missing_columns(env: Environment, groups: Sequence[str]) -> list[str]:

@@ -425,6 +425,7 @@ def test_describe_proposes_a_relational_description_only_when_it_is_shorter(fitt
 # ----------------------------------------------------------------------------- the 2D fallback
 
 SIDE_BY_SIDE = ("next_to", "left_of", "right_of", "behind", "in_front_of")
+ALL_RELATIONS = (*SIDE_BY_SIDE, "on")
 #: The checksummed keys of a relational model file written before the 2D fallback.
 CONTENT_KEYS = (
     "lexicon",
@@ -463,22 +464,23 @@ def seed_r1(seed_data_dir) -> Environment:
     return load_seed_dataset(seed_data_dir, progress=False).environments["r1"]
 
 
-def test_fallback_groups_are_the_2d_groups_of_relations_whose_3d_groups_replaced_them() -> None:
+def test_fallback_groups_are_the_groups_of_a_relation_that_read_no_3d_column(seed_r1) -> None:
     flat = [_plane_environment([(0.0, 0.0), (0.1, 0.0)])]
     image_only = [random_environment(np.random.default_rng(0), 3, "image")]
     side = ("offset_3d", "alignment_3d", "distance_3d", "offset_2d", "distance_2d")
     assert fallback_groups(side, flat) == ("offset_2d", "distance_2d")
     assert fallback_groups(("distance_3d", "distance_2d"), flat) == ("distance_2d",)
-    # Nothing replaced: on 2D data the 2D groups are the model's own; `on` replaces nothing.
+    # On 2D data the 2D groups are the model's own: nothing to fall back from.
     assert fallback_groups(side, image_only) == ()
-    assert fallback_groups(("stack_2d", "stack_3d"), flat) == ()
+    assert fallback_groups(("stack_2d", "stack_3d"), [seed_r1]) == ("stack_2d",)
+    assert fallback_groups(("stack_2d", "stack_3d"), image_only) == ()
     assert fallback_groups(("offset_3d",), flat) == ()  # no 2D group to fall back to
 
 
 def test_a_3d_model_reads_side_by_side_relations_without_depth_with_its_fallback(
     seed_model, seed_r1
 ) -> None:
-    assert set(seed_model.relation_fallback_) == set(SIDE_BY_SIDE)
+    assert set(seed_model.relation_fallback_) == set(ALL_RELATIONS)
     image = _without_3d(seed_r1)
     # r1: red a, b, c, d in a row from left to right; blue e behind c.
     for text, expected in (("red left_of blue", "b"), ("red right_of blue", "d")):
@@ -493,10 +495,19 @@ def test_a_3d_model_reads_side_by_side_relations_without_depth_with_its_fallback
         np.exp(scores - scores.max()) / np.exp(scores - scores.max()).sum(),
         seed_model.predict_proba(image, "red left_of blue"),
     )
-    # `on` has no fallback (it reads stack_3d): the clear error stays.
-    with pytest.raises(InvalidEnvironmentError, match="relation 'on' uses"):
-        seed_model.predict_proba(image, "on red")
-    assert "on" not in seed_model.readable_relations(image)
+    assert set(seed_model.readable_relations(image)) == set(ALL_RELATIONS)
+
+
+def test_a_3d_model_reads_stacks_without_depth_with_the_2d_stack_features(seed_model) -> None:
+    from sim.seed import load_seed_dataset
+
+    r2 = load_seed_dataset(progress=False).environments["r2"]
+    image = _without_3d(r2)
+    assert seed_model.relation_parameters(image, "on")[0] == ("stack_2d",)
+    # r2: yellow b stands on green a, yellow e on blue d.
+    for text, expected in (("yellow on green", "b"), ("on blue", "e")):
+        p = seed_model.predict_proba(image, text)
+        assert image.object_ids[int(np.argmax(p))] == expected and p.max() > 0.5
 
 
 def test_describe_reads_the_relations_through_the_fallback(seed_model, seed_r1) -> None:
@@ -505,7 +516,7 @@ def test_describe_reads_the_relations_through_the_fallback(seed_model, seed_r1) 
     image = _without_3d(seed_r1)
     candidates = relational_candidates(seed_model, image)
     relations = {candidates.parts_of(i)[1] for i in range(candidates.size)}
-    assert relations == set(SIDE_BY_SIDE)  # no `on`: the image cannot be read with it
+    assert relations == set(ALL_RELATIONS)
     for i in range(0, candidates.size, max(1, candidates.size // 40)):
         words = candidates.symbols_of(i)
         np.testing.assert_allclose(
@@ -552,7 +563,7 @@ def test_the_fallback_round_trips_and_files_without_it_load_as_before(
         seed_model.predict_proba(image, "red left_of blue"),
     )
     data = json.loads(path.read_text())
-    assert set(data["relation_fallback"]) == set(SIDE_BY_SIDE)
+    assert set(data["relation_fallback"]) == set(ALL_RELATIONS)
     # The fallback is checksummed content.
     tampered = json.loads(path.read_text())
     tampered["relation_fallback"]["left_of"]["coef"][0] += 1.0

@@ -139,10 +139,27 @@ def test_an_image_without_depth_is_read_with_the_2d_fallback_of_the_relations(
         best, p = _best(body)
         assert best == expected and p > 0.5
         assert probabilities["o2"] < 0.1  # the blue landmark is not red
-    # `on` has no 2D fallback: still the clear 422.
-    response = client.post("/identify", json={"description": "red on blue", "image": image})
-    assert response.status_code == 422
-    assert "relation 'on' uses" in response.json()["detail"]
+    # `on` reads the 2D stack features: a yellow square standing on a wider green one, the
+    # objects given by a label image (touching regions would be one object without it).
+    stacked = np.full((120, 240, 3), 160, np.uint8)
+    labels = np.zeros((120, 240), np.uint8)
+    for label, rows, cols, colour in (
+        (1, slice(70, 100), slice(20, 80), (0, 160, 0)),  # green, wide (BGR)
+        (2, slice(45, 70), slice(35, 65), (0, 210, 230)),  # yellow, on top of it
+        (3, slice(75, 100), slice(150, 175), (0, 210, 230)),  # yellow, on the table
+    ):
+        stacked[rows, cols] = colour
+        labels[rows, cols] = label
+    body = {"description": "yellow on green", "image": _png_base64(stacked),
+            "labels": _png_base64(labels)}
+    response = client.post("/identify", json=body)
+    assert response.status_code == 200, response.text
+    on_green = {o["id"]: o["probability"] for o in response.json()["objects"]}
+    alone = client.post("/identify", json={**body, "description": "yellow"}).json()["objects"]
+    yellow = {o["id"]: o["probability"] for o in alone}
+    assert _best(response.json())[0] == "o2"  # the yellow square on the green one
+    assert on_green["o2"] > 0.5 and on_green["o2"] > 2 * on_green["o3"]
+    assert on_green["o2"] / on_green["o3"] > 2 * yellow["o2"] / yellow["o3"]  # the relation did it
 
 
 def _answer_relational_tasks_of(client: TestClient, env_id: str, services: Services) -> int:
