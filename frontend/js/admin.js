@@ -129,6 +129,29 @@ async function renderDescribeRound() {
   }
 }
 
+/** What adding the generated descriptions as tasks did, as one sentence. */
+function generatedTasksSummary(body) {
+  return `Model ${body.model_version} described ${body.generated} object(s): ` +
+    `${body.added} new task(s) added, ${body.existing} description(s) were tasks already.`;
+}
+
+/** Store the serving model's generated descriptions as tasks, then redraw the table. */
+async function addGeneratedTasks() {
+  clearBanners();
+  $("generated-tasks").disabled = true;
+  setText("generated-tasks-result", "Describing every object…");
+  try {
+    const { body } = await adminRequest("/api/admin/generated-tasks", { method: "POST" });
+    setText("generated-tasks-result", generatedTasksSummary(body));
+    await refresh();
+  } catch (error) {
+    setText("generated-tasks-result", "");
+    handleError(error, "Could not add the generated descriptions as tasks");
+  } finally {
+    $("generated-tasks").disabled = false;
+  }
+}
+
 /** The first of the given keys the object has (not undefined). */
 function pick(object, ...keys) {
   for (const key of keys) if (object && object[key] !== undefined) return object[key];
@@ -411,6 +434,7 @@ function init() {
   $("export-jsonl").addEventListener("click", download);
   $("export-csv").addEventListener("click", download);
   $("import-form").addEventListener("submit", importFile);
+  $("generated-tasks").addEventListener("click", addGeneratedTasks);
   const token = storedToken();
   if (token) signIn(token);
   else signOut();
