@@ -27,6 +27,8 @@ ADMIN_ROUTES = [
     ("GET", "/api/admin/retrain/1", None),
     ("POST", "/api/admin/retrain", {"include_synthetic": True}),
     ("POST", "/api/admin/import", None),
+    ("GET", "/api/admin/description-stats", None),
+    ("POST", "/api/admin/generated-tasks", None),
 ]
 WRONG_TOKENS = [
     ADMIN_TOKEN[:-1],  # a prefix

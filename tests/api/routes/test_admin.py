@@ -24,6 +24,8 @@ ADMIN_ROUTES = [
     ("get", "/api/admin/models"),
     ("get", "/api/admin/export?format=jsonl"),
     ("post", "/api/admin/import"),
+    ("get", "/api/admin/description-stats"),
+    ("post", "/api/admin/generated-tasks"),
 ]
 
 
