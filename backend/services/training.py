@@ -30,8 +30,10 @@ Progress = Callable[[float, str], None]
 INTERRUPTED = "interrupted: its server stopped while training; start a new retrain"
 #: How often each process's worker looks for queued jobs (queued locally: at once).
 POLL_SECONDS = 2.0
+#: A running job's process touches its row this often, even between progress reports.
+HEARTBEAT_SECONDS = 5.0
 #: A running job not updated for this long belongs to a server that died.
-STALE_AFTER_SECONDS = 120.0
+STALE_AFTER_SECONDS = 30.0
 
 
 def cross_validation_metrics(dataset: Dataset) -> dict[str, Any]:
@@ -241,7 +243,19 @@ class Retrainer:
 
         return report
 
+    def _heartbeat(self, job_id: int, done: threading.Event) -> None:
+        """Touch the running job's row until ``done``, so other processes see it is alive."""
+        while not done.wait(HEARTBEAT_SECONDS):
+            try:
+                with transaction(self._factory) as session:
+                    update_job(session, job_id)
+            except Exception:  # a missed beat is harmless; the next one may get through
+                log.warning("retrain job %s: heartbeat failed", job_id, exc_info=True)
+
     def _run(self, job: RetrainJob) -> None:
+        done = threading.Event()
+        beat = threading.Thread(target=self._heartbeat, args=(job.id, done), daemon=True)
+        beat.start()
         try:
             served = train_and_store(self._factory, job.include_synthetic, self._progress(job.id))
         except Exception as exc:  # a failed retrain must never take the server down
@@ -249,6 +263,9 @@ class Retrainer:
             with transaction(self._factory) as session:
                 update_job(session, job.id, state="failed", message=f"retraining failed: {exc}")
             return
+        finally:
+            done.set()
+            beat.join()
         self._registry.swap(served)
         with transaction(self._factory) as session:
             update_job(

@@ -209,6 +209,35 @@ def test_a_running_job_of_a_dead_server_is_failed(services: Services) -> None:
     assert failed is not None and failed.state == "failed" and "interrupted" in failed.message
 
 
+def test_a_long_retrain_keeps_its_job_alive_so_no_process_fails_it(
+    services: Services, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import backend.services.training as training
+
+    real_training = training.train_and_store
+    trained, release = threading.Event(), threading.Event()
+
+    def slow_to_finish(*args: object, **kwargs: object) -> ServedModel:
+        served = real_training(*args, **kwargs)  # type: ignore[arg-type]
+        trained.set()
+        release.wait(10)  # a long step with no progress report
+        return served
+
+    monkeypatch.setattr(training, "train_and_store", slow_to_finish)
+    monkeypatch.setattr(training, "HEARTBEAT_SECONDS", 0.05)
+    job_id = services.retrainer.submit(include_synthetic=True)
+    assert trained.wait(60)
+    threading.Event().wait(0.6)  # longer than the staleness below, without a progress report
+    other_process = Retrainer(services.factory, ModelRegistry())
+    assert other_process.fail_interrupted_jobs(stale_after=0.3) == 0
+    running = services.retrainer.job(job_id)
+    assert running is not None and running.state == "running"
+    release.set()
+    assert services.retrainer.wait_idle(60)
+    done = services.retrainer.job(job_id)
+    assert done is not None and done.state == "done"
+
+
 def test_a_tampered_active_version_is_refused_and_the_newest_intact_one_serves(
     services: Services, tmp_path: Path
 ) -> None:
