@@ -38,6 +38,10 @@ class Settings(BaseSettings):
     submit_rate_per_minute: int = Field(
         120, ge=1, description="selection submits per minute allowed per client (429 above)"
     )
+    submit_rate_per_address_per_minute: int = Field(
+        1200, ge=1, description="selection and description submits per minute allowed per client "
+        "address, all its players together (429 above); a classroom behind one NAT shares it"
+    )
     selections_per_task: int = Field(
         10, ge=1, description="human answers a task needs before disagreement decides the order"
     )

@@ -22,6 +22,10 @@ CLIENT_ID_CONFLICT = (
     "this client_id was already used by another player; make a fresh uuid4 for every submit"
 )
 RATE_LIMITED = "too many requests from this client; wait {seconds} s and try again"
+ADDRESS_RATE_LIMITED = (
+    "too many submits from this network address (all its players together); "
+    "wait {seconds} s and try again"
+)
 BODY_TOO_LARGE = "the request body is larger than {limit} bytes; send less"
 ADMIN_TOKEN_MISSING = "admin routes need the header 'Authorization: Bearer <admin token>'"
 ADMIN_TOKEN_INVALID = "the admin token is wrong"

@@ -1,4 +1,5 @@
-"""Abuse limits: a request-body size cap (413) and an in-memory sliding-window rate limiter."""
+"""Abuse limits: a request-body size cap (413), an in-memory sliding-window rate limiter and
+the per-player + per-address check of the submit routes (429)."""
 
 from __future__ import annotations
 
@@ -6,7 +7,10 @@ import json
 import threading
 import time
 from collections import OrderedDict, deque
+from collections.abc import Callable
 
+from fastapi import HTTPException, Request, status
+from starlette.concurrency import run_in_threadpool
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from backend.api import errors
@@ -96,3 +100,51 @@ class RateLimiter:
                 return max(1, int(events[0] + self.window - now + 0.999))
             events.append(now)
             return 0
+
+    def refund(self, key: str) -> None:
+        """Forget the newest event of ``key`` (it was refused by another limit after all)."""
+        with self._lock:
+            events = self._events.get(key)
+            if events:
+                events.pop()
+
+
+def client_address(request: Request) -> str:
+    """The client's address, as the new-player limit keys it.
+
+    uvicorn replaces the peer address by ``X-Forwarded-For`` only for connections from its
+    trusted proxies (``FORWARDED_ALLOW_IPS``, default loopback), so a client cannot pick its key.
+    """
+    return request.client.host if request.client else "unknown"
+
+
+def too_many_requests(template: str, wait: int) -> HTTPException:
+    """429 with ``Retry-After`` and the error ``template`` filled with the wait."""
+    return HTTPException(
+        status.HTTP_429_TOO_MANY_REQUESTS,
+        template.format(seconds=wait),
+        headers={"Retry-After": str(wait)},
+    )
+
+
+async def check_submit_limits(
+    request: Request,
+    player_limiter: RateLimiter,
+    player_id: str,
+    already_stored: Callable[[], bool],
+) -> None:
+    """429 if the player or, all its players together, the client address is over its limit.
+
+    The player's limit goes first, so one player flooding alone cannot use up the budget of
+    everyone behind the same address. The address refuses nothing ``already_stored`` (called in
+    a worker thread, only then): a retry of a stored submit gets its stored answer whenever the
+    player's limit lets it. A submit the address refuses is refunded to the player: it counts
+    against neither limit.
+    """
+    wait = player_limiter.retry_after(player_id)
+    if wait:
+        raise too_many_requests(errors.RATE_LIMITED, wait)
+    wait = request.app.state.address_limiter.retry_after(client_address(request))
+    if wait and not await run_in_threadpool(already_stored):
+        player_limiter.refund(player_id)
+        raise too_many_requests(errors.ADDRESS_RATE_LIMITED, wait)

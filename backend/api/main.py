@@ -165,6 +165,7 @@ def _add_state(app: FastAPI, settings: Settings) -> None:
     """The in-memory limits and caches of one app."""
     app.state.submit_limiter = RateLimiter(settings.submit_rate_per_minute)
     app.state.describe_limiter = RateLimiter(settings.describe_rate_per_minute)
+    app.state.address_limiter = RateLimiter(settings.submit_rate_per_address_per_minute)
     app.state.player_limiter = RateLimiter(PLAYERS_PER_MINUTE_PER_CLIENT)
     app.state.token_cache = TokenCache()
     app.state.identify_cache = AnswerCache(settings.identify_cache_size)

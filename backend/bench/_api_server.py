@@ -21,6 +21,7 @@ def main() -> None:
         data_dir=data_dir,
         seed_source=sys.argv[3] if len(sys.argv) > 3 else "auto",
         submit_rate_per_minute=10**9,
+        submit_rate_per_address_per_minute=10**9,  # every bench client is 127.0.0.1
         gold_share=0.0,
         identify_cache_size=int(sys.argv[4]) if len(sys.argv) > 4 else 4096,
     )

@@ -74,6 +74,7 @@ class LiveServer:
         self.admin_token = admin_token
         self.settings = {
             "submit_rate_per_minute": NO_LIMIT,
+            "submit_rate_per_address_per_minute": NO_LIMIT,  # the load all comes from 127.0.0.1
             "gold_share": 0,
             **settings,
         }

@@ -60,6 +60,7 @@ def app_settings(data_dir: Path, **overrides: object) -> Settings:
         "seed_source": "fixture",
         "admin_token": ADMIN_TOKEN,
         "submit_rate_per_minute": NO_LIMIT,
+        "submit_rate_per_address_per_minute": NO_LIMIT,
         "gold_share": 0.0,
     }
     values.update(overrides)

@@ -9,6 +9,7 @@ author, are then assigned; their selections are training data like any other.
 from __future__ import annotations
 
 import hashlib
+from functools import partial
 
 import numpy as np
 from fastapi import APIRouter, HTTPException, Request, status
@@ -17,6 +18,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
+from annotation_db.description_queries import existing_human_description_client_ids
 from annotation_db.models import HumanDescription
 from annotation_db.queries import (
     NewHumanDescription,
@@ -25,6 +27,7 @@ from annotation_db.queries import (
 )
 from backend.api import errors
 from backend.api.deps import AdminDep, PlayerDep, PlayerIdDep, ServicesDep, SessionDep
+from backend.api.limits import check_submit_limits
 from backend.api.routes.environments import image_url, outlines
 from backend.api.routes.lexicon import serving_lexicon
 from backend.api.schemas import (
@@ -144,14 +147,14 @@ def _check_target(info: EnvironmentInfo | None, body: HumanDescriptionCreate) ->
     return info
 
 
-def _rate_limit(request: Request, player_id: str) -> None:
-    wait = request.app.state.describe_limiter.retry_after(player_id)
-    if wait:
-        raise HTTPException(
-            status.HTTP_429_TOO_MANY_REQUESTS,
-            errors.RATE_LIMITED.format(seconds=wait),
-            headers={"Retry-After": str(wait)},
-        )
+def _stored(services: Services, client_id: str) -> bool:
+    with services.factory() as session:
+        return bool(existing_human_description_client_ids(session, [client_id]))
+
+
+async def _rate_limit(request: Request, services: Services, player_id: str, client_id: str) -> None:
+    limiter = request.app.state.describe_limiter
+    await check_submit_limits(request, limiter, player_id, partial(_stored, services, client_id))
 
 
 def model_reading(
@@ -197,7 +200,7 @@ async def submit_description(
         parsed = check_description(body.symbols, lexicon)
     except DescriptionRejected as exc:
         return _rejected(str(exc), lexicon)
-    _rate_limit(request, player_id)
+    await _rate_limit(request, services, player_id, body.client_id)
     symbols, text = parsed.words, task_text(parsed, lexicon)
     new = NewHumanDescription(player_id, info.id, body.target, symbols, text, body.client_id)
     row, task_id, duplicate = await run_in_threadpool(_store, services, new)

@@ -2,16 +2,19 @@
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 from fastapi import APIRouter, HTTPException, Request, Response, status
 from fastapi.exceptions import RequestValidationError
 from starlette.concurrency import run_in_threadpool
 
-from annotation_db.queries import NewSelection
+from annotation_db.queries import NewSelection, existing_client_ids
 from annotation_db.writer import Stored
 from backend.api import errors
 from backend.api.deps import MAX_TOKEN_LENGTH, get_player_id
 from backend.api.fast_json import encode, request_body, validated_body
+from backend.api.limits import check_submit_limits
 from backend.api.routes.tasks import progress_goal
 from backend.api.schemas import SelectionCreate, SelectionOut
 from backend.services.agreement import jaccard
@@ -109,14 +112,14 @@ async def _player_id(request: Request) -> str:
     return await get_player_id(request, token)
 
 
-def _rate_limit(request: Request, player_id: str) -> None:
-    wait = request.app.state.submit_limiter.retry_after(player_id)
-    if wait:
-        raise HTTPException(
-            status.HTTP_429_TOO_MANY_REQUESTS,
-            errors.RATE_LIMITED.format(seconds=wait),
-            headers={"Retry-After": str(wait)},
-        )
+def _stored(services: Services, client_id: str) -> bool:
+    with services.factory() as session:
+        return bool(existing_client_ids(session, [client_id]))
+
+
+async def _rate_limit(request: Request, services: Services, player_id: str, client_id: str) -> None:
+    limiter = request.app.state.submit_limiter
+    await check_submit_limits(request, limiter, player_id, partial(_stored, services, client_id))
 
 
 @router.post(
@@ -145,7 +148,7 @@ async def submit_selection(request: Request) -> Response:
     if task is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, errors.TASK_NOT_FOUND)
     _check_objects(services, task, body.selected)
-    _rate_limit(request, player_id)
+    await _rate_limit(request, services, player_id, body.client_id)
     selected = tuple(dict.fromkeys(body.selected))  # drop repeats, keep click order
     gold = None
     if task.is_gold and task.gold_answer and body.outcome == "selected":

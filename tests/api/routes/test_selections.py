@@ -3,21 +3,25 @@
 from __future__ import annotations
 
 import uuid
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from pydantic import ValidationError
 from sqlalchemy import func, select
 
 from annotation_db.models import Selection
 from annotation_db.training import selection_target
 from backend.api import errors
+from backend.api.main import create_app
 from backend.api.schemas import SelectionCreate, SelectionOut
 from backend.identification.dataset import TARGET_FLOOR
 from backend.identification.model import IdentificationModel
 from backend.services.bootstrap import Services
 from backend.services.registry import ServedModel
+from backend.settings import Settings
 
 
 def count(services: Services) -> int:
@@ -228,3 +232,77 @@ def test_openapi_documents_the_submit_body_and_the_player_token(client: TestClie
     assert set(schema["properties"]) == set(SelectionCreate.model_fields)
     assert [p["name"] for p in operation["parameters"]] == ["x-player-token"]
     assert set(operation["responses"]) >= {"200", "201"}
+
+
+def _players(client: TestClient, n: int) -> list[dict[str, str]]:
+    return [{"X-Player-Token": client.post("/api/players").json()["token"]} for _ in range(n)]
+
+
+def test_one_address_shares_one_submit_limit_and_refused_submits_store_nothing(
+    settings_for: Callable[..., Settings],
+) -> None:
+    settings = settings_for(submit_rate_per_address_per_minute=5)
+    app = create_app(settings)
+    with TestClient(app, client=("10.0.0.1", 5000)) as client:
+        services = client.app.state.services  # type: ignore[attr-defined]
+        task_id = next(iter(services.catalog.tasks))
+        before = count(services)
+        answers = [
+            post(client, p, task_id=task_id, outcome="none") for p in _players(client, 4) * 2
+        ]
+        codes = [a.status_code for a in answers]
+        assert codes == [201] * 5 + [429] * 3
+        refused = answers[5]
+        assert refused.json()["detail"] == errors.ADDRESS_RATE_LIMITED.format(
+            seconds=refused.headers["Retry-After"]
+        )
+        assert int(refused.headers["Retry-After"]) >= 1
+        assert count(services) == before + 5
+        other = TestClient(app, client=("10.0.0.2", 5000))  # shares the running app
+        [newcomer] = _players(other, 1)
+        assert post(other, newcomer, task_id=task_id, outcome="none").status_code == 201
+        assert count(services) == before + 6
+
+
+def test_a_stored_submit_is_answered_again_when_its_address_is_over_the_limit(
+    settings_for: Callable[..., Settings],
+) -> None:
+    with TestClient(create_app(settings_for(submit_rate_per_address_per_minute=1))) as client:
+        services = client.app.state.services  # type: ignore[attr-defined]
+        task_id = next(iter(services.catalog.tasks))
+        [player] = _players(client, 1)
+        first = post(client, player, task_id=task_id, outcome="none", client_id="retry-0001")
+        assert first.status_code == 201
+        assert post(client, player, task_id=task_id, outcome="none").status_code == 429
+        again = post(client, player, task_id=task_id, outcome="none", client_id="retry-0001")
+        assert again.status_code == 200
+        assert again.json()["duplicate"] is True
+        assert again.json()["selection_id"] == first.json()["selection_id"]
+
+
+def test_a_submit_the_address_refuses_does_not_count_against_the_player(
+    settings_for: Callable[..., Settings],
+) -> None:
+    settings = settings_for(submit_rate_per_minute=2, submit_rate_per_address_per_minute=2)
+    app = create_app(settings)
+    with TestClient(app, client=("10.0.0.1", 5000)) as crowded:
+        task_id = next(iter(crowded.app.state.services.catalog.tasks))  # type: ignore[attr-defined]
+        first, second = _players(crowded, 2)
+        assert post(crowded, first, task_id=task_id, outcome="none").status_code == 201
+        assert post(crowded, second, task_id=task_id, outcome="none").status_code == 201
+        for _ in range(3):  # the address is full: refused, and not charged to the player
+            assert post(crowded, second, task_id=task_id, outcome="none").status_code == 429
+        elsewhere = TestClient(app, client=("10.0.0.2", 5000))
+        assert post(elsewhere, second, task_id=task_id, outcome="none").status_code == 201
+        assert post(elsewhere, second, task_id=task_id, outcome="none").status_code == 429
+
+
+@pytest.mark.parametrize("bad", ["0", "-5", "many"])
+def test_the_address_limit_setting_is_validated(
+    bad: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("DEIXIS_SUBMIT_RATE_PER_ADDRESS_PER_MINUTE", bad)
+    with pytest.raises(ValidationError, match="submit_rate_per_address_per_minute"):
+        Settings()
+    monkeypatch.setenv("DEIXIS_SUBMIT_RATE_PER_ADDRESS_PER_MINUTE", "1")
+    assert Settings().submit_rate_per_address_per_minute == 1
