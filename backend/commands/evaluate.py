@@ -5,13 +5,15 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import TYPE_CHECKING
 
 from backend.cli import CommandError
 from backend.commands.train import add_model_options, dataset_path, load_dataset, model_from_args
-from backend.identification.dataset import Dataset
-from backend.identification.evaluation import format_table, table_one
 from backend.identification.lexicon import DescriptionError
-from backend.identification.model import IdentificationModel
+
+if TYPE_CHECKING:  # the model (scipy) is imported when the command runs, not for --help
+    from backend.identification.dataset import Dataset
+    from backend.identification.model import IdentificationModel
 
 NAME = "evaluate"
 HELP = "cross-validate the model (paper Table I: t_lklh, KL, top-1 per environment and category)"
@@ -41,6 +43,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Cross-validate and print Table I (or JSON)."""
+    from backend.identification.evaluation import format_table, table_one
+
     model = model_from_args(args)
     args.data = dataset_path(args.data)
     dataset = load_dataset(args.data)

@@ -5,12 +5,16 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from backend.cli import CommandError
 from backend.identification.dataset import Dataset, DatasetError
 from backend.identification.lexicon import DescriptionError, LexiconError, load_lexicon
-from backend.identification.model import ASSOCIATIONS, SOLVERS, IdentificationModel
+from backend.identification.options import ASSOCIATIONS, SOLVERS
 from backend.settings import get_settings
+
+if TYPE_CHECKING:  # the model (scipy) is imported when a command runs, not for --help
+    from backend.identification.model import IdentificationModel
 
 NAME = "train"
 HELP = "fit the identification model to a dataset (JSON) and save the model (JSON)"
@@ -65,6 +69,8 @@ def model_from_args(args: argparse.Namespace) -> IdentificationModel:
         lexicon = load_lexicon(args.lexicon) if args.lexicon else None
     except LexiconError as exc:
         raise CommandError(str(exc)) from None
+    from backend.identification.model import IdentificationModel
+
     return IdentificationModel(
         lexicon=lexicon,
         association=args.association,

@@ -53,6 +53,7 @@ from backend.identification.lexicon import (
     lexicon_from_mapping,
     load_lexicon,
 )
+from backend.identification.options import ASSOCIATIONS, SOLVERS
 from backend.identification.relations import (
     PAIR_GROUPS,
     RelationalPart,
@@ -69,8 +70,6 @@ MODEL_FORMAT = "deixis.identification-model"
 MODEL_FORMAT_VERSION = 1
 #: Checksummed content keys that only some model files have (relations, the 2D fallback).
 _OPTIONAL_CONTENT = ("lexicon_relations", "relations", "relation_fallback")
-ASSOCIATIONS = ("manual", "full")
-SOLVERS = ("newton", "bfgs", "lbfgs")
 DEFAULT_MAX_ITER = {"newton": 100, "bfgs": 5000, "lbfgs": 5000}
 #: Fixed-point rounds of a relational fit (landmark distribution frozen within a round).
 MAX_RELATION_ROUNDS = 6
