@@ -1,6 +1,6 @@
 """Take the README's screenshots of a running server (not a test; pytest does not collect it).
 
-    make run    # in another terminal: the 22 paper environments, the admin token printed once
+    make run    # in another terminal: the 28 seed environments, the admin token printed once
     .venv/bin/python tests/browser/screenshots.py --admin-token TOKEN [--url http://127.0.0.1:8000]
 
 Writes docs/img/game.png (desktop, one object selected, the feedback of a first answer),
