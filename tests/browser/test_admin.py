@@ -1,8 +1,11 @@
-"""The admin page in Chromium: token login, statistics, retraining with progress, export."""
+"""The admin page in Chromium: token login, statistics, retraining with progress, export,
+generated descriptions as tasks."""
 
 from __future__ import annotations
 
 import json
+import re
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -82,3 +85,78 @@ def test_export_then_import_the_same_file_skips_every_row(
         f"Imported 0 selection(s) and 0 human description(s); skipped {len(lines)} "
         "selection(s) and 0 description(s) already present."
     )
+
+
+@pytest.fixture
+def own_server(tmp_path: Path) -> Iterator[Any]:
+    """A server of its own (adding tasks must not change the shared one's): the fixture store
+    plus four stacked environments without tasks, serving a relational model fitted on it."""
+    from backend.services.bootstrap import start_services
+    from backend.settings import Settings
+    from tests.browser.conftest import ADMIN_TOKEN, serve_in_thread
+    from tests.browser.served_models import fit_model, serve
+    from tests.services.test_generated_tasks import store_relational_environments
+
+    data_dir = tmp_path / "data"
+    seeding = Settings(data_dir=data_dir, seed_source="fixture", admin_token=ADMIN_TOKEN)
+    services = start_services(seeding, say=lambda _m: None)
+    store_relational_environments(services.factory)  # before the server reads its catalogue
+    services.close()
+    for server in serve_in_thread(data_dir, "admin-generated-tasks-backend"):
+        running = server.app.state.services
+        serve(running.factory, fit_model(running.factory, relational=True), "admin-test")
+        running.registry.load_active(running.factory)
+        yield server
+
+
+def stored_tasks(server: Any) -> int:
+    """Tasks in the server's store."""
+    from sqlalchemy import func, select
+
+    from annotation_db.models import Task
+
+    with server.session() as session:
+        return int(session.scalar(select(func.count()).select_from(Task)) or 0)
+
+
+SUMMARY = re.compile(
+    r"Model (\S+) described (\d+) object\(s\): (\d+) new task\(s\) added, "
+    r"(\d+) description\(s\) were tasks already\."
+)
+
+
+def click_generated_tasks(page: Any) -> tuple[str, int, int, int]:
+    """Click the button, wait for the answer and the result line; its figures:
+    (version, generated, added, existing)."""
+    with page.expect_response(lambda r: r.url.endswith("/api/admin/generated-tasks")) as answer:
+        page.click("#generated-tasks")
+    assert answer.value.status == 200
+    page.wait_for_selector("#generated-tasks-result:has-text('tasks already')")
+    page.wait_for_selector("#generated-tasks:not([disabled])")
+    match = SUMMARY.fullmatch(page.inner_text("#generated-tasks-result"))
+    assert match, page.inner_text("#generated-tasks-result")
+    version, *counts = match.groups()
+    generated, added, existing = map(int, counts)
+    return version, generated, added, existing
+
+
+def test_adding_generated_descriptions_as_tasks_says_what_it_added_then_adds_none(
+    page: Any, own_server: Any
+) -> None:
+    """The button stores a task per new generated description and says so; again: 0 added."""
+    catalog = own_server.app.state.services.catalog
+    objects = sum(len(info.object_ids) for info in catalog.environments.values())
+    version = own_server.get_json("/health")["model_version"]
+    before = stored_tasks(own_server)
+    sign_in(page, own_server, own_server.settings.admin_token)
+    page.wait_for_selector("#dashboard:not([hidden])")
+
+    first = click_generated_tasks(page)
+    assert first[:2] == (version, objects)
+    added, existing = first[2], first[3]
+    assert added > 0
+    assert stored_tasks(own_server) == before + added
+
+    second = click_generated_tasks(page)
+    assert second == (version, objects, 0, added + existing)
+    assert stored_tasks(own_server) == before + added
