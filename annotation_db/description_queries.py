@@ -6,29 +6,13 @@ Writes run inside the caller's transaction, so an import stores all of its lines
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
-from datetime import datetime
 from typing import Any
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from annotation_db.models import Description, HumanDescription, Player, Task, utcnow
-from annotation_db.queries import task_for_text
-
-
-@dataclass(frozen=True)
-class ImportedHumanDescription:
-    """A human description read from an export file (validated by the caller)."""
-
-    player_id: str
-    environment_id: str
-    target: str
-    symbols: tuple[str, ...]
-    #: The task's normalised description text.
-    text: str
-    client_id: str
-    created_at: datetime | None = None
+from annotation_db.queries import NewHumanDescription, task_for_text
 
 
 def human_description_export_rows(session: Session) -> list[dict[str, Any]]:
@@ -67,7 +51,7 @@ def existing_human_description_client_ids(session: Session, client_ids: Sequence
     return found
 
 
-def add_human_description(session: Session, new: ImportedHumanDescription) -> HumanDescription:
+def add_human_description(session: Session, new: NewHumanDescription) -> HumanDescription:
     """Append ``new`` and, if needed, its task inside the caller's transaction."""
     task = task_for_text(session, new.environment_id, new.text)
     row = HumanDescription(

@@ -362,6 +362,8 @@ class NewHumanDescription:
     #: The task's normalised description text (the symbols in lexicon order).
     text: str
     client_id: str
+    #: When it was written; None for now (an import keeps the exported time).
+    created_at: datetime | None = None
 
 
 def human_description_by_client_id(session: Session, client_id: str) -> HumanDescription | None:

@@ -21,13 +21,13 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
 from annotation_db.description_queries import (
-    ImportedHumanDescription,
     add_human_description,
     existing_human_description_client_ids,
     human_description_export_rows,
 )
 from annotation_db.models import MAX_CLIENT_ID, OUTCOMES, Selection
 from annotation_db.queries import (
+    NewHumanDescription,
     NewSelection,
     add_selections,
     ensure_player,
@@ -124,7 +124,7 @@ class _SelectionLine:
 @dataclass(frozen=True)
 class _DescriptionLine:
     line: int
-    new: ImportedHumanDescription
+    new: NewHumanDescription
     display_name: str
 
 
@@ -227,7 +227,7 @@ def _parse_human_description(
         )
     words = _field(record, "symbols", list, line)
     parsed, text = _task_text(record, words, lexicon, line)
-    new = ImportedHumanDescription(
+    new = NewHumanDescription(
         player_id=_player_id(record, line),
         environment_id=env_id,
         target=target,
