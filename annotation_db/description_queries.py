@@ -11,8 +11,7 @@ from typing import Any
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from annotation_db.models import Description, HumanDescription, Player, Task, utcnow
-from annotation_db.queries import NewHumanDescription, task_for_text
+from annotation_db.models import Description, HumanDescription, Player, Task
 
 
 def human_description_export_rows(session: Session) -> list[dict[str, Any]]:
@@ -49,20 +48,3 @@ def existing_human_description_client_ids(session: Session, client_ids: Sequence
         query = select(HumanDescription.client_id).where(HumanDescription.client_id.in_(chunk))
         found.update(session.scalars(query))
     return found
-
-
-def add_human_description(session: Session, new: NewHumanDescription) -> HumanDescription:
-    """Append ``new`` and, if needed, its task inside the caller's transaction."""
-    task = task_for_text(session, new.environment_id, new.text)
-    row = HumanDescription(
-        player_id=new.player_id,
-        environment_id=new.environment_id,
-        target=new.target,
-        symbols=list(new.symbols),
-        task_id=task.id,
-        client_id=new.client_id,
-        created_at=new.created_at or utcnow(),
-    )
-    session.add(row)
-    session.flush()
-    return row

@@ -386,6 +386,23 @@ def task_for_text(session: Session, environment_id: str, text: str) -> Task:
     return task
 
 
+def add_human_description(session: Session, new: NewHumanDescription) -> HumanDescription:
+    """Append ``new`` and, if needed, its task inside the caller's transaction."""
+    task = task_for_text(session, new.environment_id, new.text)
+    row = HumanDescription(
+        player_id=new.player_id,
+        environment_id=new.environment_id,
+        target=new.target,
+        symbols=list(new.symbols),
+        task_id=task.id,
+        client_id=new.client_id,
+        created_at=new.created_at or utcnow(),
+    )
+    session.add(row)
+    session.flush()
+    return row
+
+
 def append_human_description(
     factory: sessionmaker[Session], new: NewHumanDescription
 ) -> tuple[HumanDescription, Task, bool]:
@@ -398,16 +415,9 @@ def append_human_description(
         with factory() as session:
             try:
                 with session.begin():
-                    task = task_for_text(session, new.environment_id, new.text)
-                    row = HumanDescription(
-                        player_id=new.player_id,
-                        environment_id=new.environment_id,
-                        target=new.target,
-                        symbols=list(new.symbols),
-                        task_id=task.id,
-                        client_id=new.client_id,
-                    )
-                    session.add(row)
+                    row = add_human_description(session, new)
+                    task = session.get(Task, row.task_id)
+                    assert task is not None  # just stored or found
                 session.expunge_all()
                 return row, task, False
             except IntegrityError:

@@ -21,7 +21,6 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session, sessionmaker
 
 from annotation_db.description_queries import (
-    add_human_description,
     existing_human_description_client_ids,
     human_description_export_rows,
 )
@@ -29,6 +28,7 @@ from annotation_db.models import MAX_CLIENT_ID, OUTCOMES, Selection
 from annotation_db.queries import (
     NewHumanDescription,
     NewSelection,
+    add_human_description,
     add_selections,
     ensure_player,
     existing_client_ids,
